@@ -1,0 +1,50 @@
+"""One error family for everything a user can get wrong.
+
+Every error names the file it is about (when there is one) and what is wrong with it.
+``cli.py`` turns a :class:`DelisError` into a one-line message on stderr and a non-zero exit;
+no traceback is shown for a user's mistake.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class DelisError(Exception):
+    """Base class: ``DelisError(message, path=None)`` prints as ``path: message``."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, path: str | os.PathLike | None = None):
+        super().__init__(message)
+        self.message = message
+        self.path = None if path is None else os.fspath(path)
+
+    def __str__(self) -> str:  # noqa: D401
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+
+class InputError(DelisError):
+    """A scan, label, calib or cluster file that cannot be read as what it claims to be."""
+
+
+class CalibError(InputError):
+    """A calib file that is missing or malformed where a stage needs it."""
+
+
+class LabelError(InputError):
+    """A KITTI label line that is malformed."""
+
+
+class OutputExistsError(DelisError):
+    """An output file that already exists and may not be overwritten."""
+
+    exit_code = 3
+
+
+class ModelError(DelisError):
+    """A checkpoint that is missing, corrupt or does not fit the model."""
+
+
+class ConfigError(DelisError):
+    """An option value that makes no sense."""

@@ -1,0 +1,273 @@
+"""KITTI object-format files: Velodyne scans, calib and label_2.
+
+This is the only place where the camera frame exists. Label boxes are converted to the
+Velodyne frame once, here, with the frame's own calib (see :func:`objects_to_velo_boxes`),
+and predicted Velodyne boxes go back to KITTI label lines through :func:`velo_box_to_object`.
+
+KITTI label line (15 fields, plus an optional 16th score)::
+
+    type truncated occluded alpha  x1 y1 x2 y2  h w l  x y z  rotation_y  [score]
+
+``x y z`` is the bottom centre of the box in the rectified camera frame (x right, y down,
+z forward), ``rotation_y`` the yaw about the camera's y axis.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import CalibError, InputError, LabelError
+
+#: KITTI's usual image size (width, height) when image_2 is not at hand.
+KITTI_IMAGE_SIZE = (1242, 375)
+
+#: Classes a KITTI label file may hold.
+KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
+
+
+def read_velodyne(path: str | os.PathLike) -> np.ndarray:
+    """Read a Velodyne ``.bin`` scan.
+
+    Returns points: (N, 4) float32, x y z reflectance in the Velodyne frame.
+    Raises :class:`InputError` for a missing file, a size that is not a multiple of 16 bytes,
+    or an empty scan. Non-finite points are *not* handled here; see :func:`drop_non_finite`.
+    """
+    path = os.fspath(path)
+    try:
+        size = os.path.getsize(path)
+    except OSError as e:
+        raise InputError(f"cannot read scan: {e.strerror}", path) from None
+    if size % 16:
+        raise InputError(f"size {size} bytes is not a multiple of 16 (4 float32 per point); "
+                         "not a KITTI Velodyne scan, or truncated", path)
+    if size == 0:
+        raise InputError("empty scan (0 points)", path)
+    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+
+
+def drop_non_finite(points: np.ndarray, path: str | None = None) -> tuple[np.ndarray, int]:
+    """Drop points with NaN or inf coordinates. Returns (points, number dropped).
+
+    Raises :class:`InputError` when no finite point is left.
+    """
+    ok = np.isfinite(points[:, :3]).all(axis=1)
+    n_bad = int(len(points) - ok.sum())
+    if n_bad == len(points):
+        raise InputError("every point has a NaN or inf coordinate", path)
+    return (points if n_bad == 0 else points[ok]), n_bad
+
+
+@dataclass(frozen=True)
+class Calib:
+    """KITTI object calib: ``P2`` (3, 4), ``R0_rect`` (3, 3), ``Tr_velo_to_cam`` (3, 4)."""
+
+    P2: np.ndarray
+    R0_rect: np.ndarray
+    Tr_velo_to_cam: np.ndarray
+    path: str | None = None
+
+    # --- frames -------------------------------------------------------------------------
+    @property
+    def velo_to_rect(self) -> np.ndarray:
+        """(4, 4) homogeneous transform Velodyne -> rectified camera."""
+        R0 = np.eye(4)
+        R0[:3, :3] = self.R0_rect
+        Tr = np.eye(4)
+        Tr[:3, :4] = self.Tr_velo_to_cam
+        return R0 @ Tr
+
+    def velo_to_cam(self, pts: np.ndarray) -> np.ndarray:
+        """(N, 3) Velodyne -> (N, 3) rectified camera."""
+        pts = np.asarray(pts, dtype=np.float64)[:, :3]
+        T = self.velo_to_rect
+        return pts @ T[:3, :3].T + T[:3, 3]
+
+    def cam_to_velo(self, pts: np.ndarray) -> np.ndarray:
+        """(N, 3) rectified camera -> (N, 3) Velodyne."""
+        pts = np.asarray(pts, dtype=np.float64)[:, :3]
+        T = np.linalg.inv(self.velo_to_rect)
+        return pts @ T[:3, :3].T + T[:3, 3]
+
+    def cam_to_image(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) rectified camera -> ((N, 2) pixels u v, (N,) depth) through P2."""
+        pts = np.asarray(pts, dtype=np.float64)[:, :3]
+        uvw = pts @ self.P2[:, :3].T + self.P2[:, 3]
+        depth = uvw[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = uvw[:, :2] / depth[:, None]
+        return uv, depth
+
+    def to_text(self) -> str:
+        """The calib as a KITTI calib file (P0..P3 = P2, R0_rect, Tr_velo_to_cam, Tr_imu_to_velo = I)."""
+        def row(name, m):
+            return name + ": " + " ".join(f"{v:.12e}" for v in np.asarray(m).ravel())
+        P = self.P2
+        return "\n".join([row("P0", P), row("P1", P), row("P2", P), row("P3", P),
+                          row("R0_rect", self.R0_rect), row("Tr_velo_to_cam", self.Tr_velo_to_cam),
+                          row("Tr_imu_to_velo", np.eye(4)[:3])]) + "\n"
+
+
+def read_calib(path: str | os.PathLike) -> Calib:
+    """Read a KITTI object calib file (``P2``, ``R0_rect``, ``Tr_velo_to_cam``)."""
+    path = os.fspath(path)
+    try:
+        with open(path) as f:
+            lines = f.read().splitlines()
+    except OSError as e:
+        raise CalibError(f"cannot read calib: {e.strerror}", path) from None
+    values: dict[str, np.ndarray] = {}
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        key, sep, rest = line.partition(":")
+        if not sep:
+            raise CalibError(f"line {n}: expected 'NAME: values', got {line[:40]!r}", path)
+        try:
+            values[key.strip()] = np.array([float(v) for v in rest.split()], dtype=np.float64)
+        except ValueError:
+            raise CalibError(f"line {n}: {key.strip()} holds a value that is not a number", path) from None
+    need = {"P2": 12, "R0_rect": 9}
+    tr_key = "Tr_velo_to_cam" if "Tr_velo_to_cam" in values else "Tr_velo_cam"
+    need[tr_key] = 12
+    for k, size in need.items():
+        if k not in values:
+            raise CalibError(f"no {k} in calib", path)
+        if values[k].size != size:
+            raise CalibError(f"{k} has {values[k].size} values, expected {size}", path)
+    return Calib(values["P2"].reshape(3, 4), values["R0_rect"].reshape(3, 3),
+                 values[tr_key].reshape(3, 4), path)
+
+
+@dataclass(frozen=True)
+class KittiObject:
+    """One line of a KITTI label file, in its own (camera) frame."""
+
+    type: str
+    truncated: float = 0.0
+    occluded: int = 0
+    alpha: float = -10.0
+    bbox: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    dimensions: tuple[float, float, float] = (-1.0, -1.0, -1.0)  # h, w, l
+    location: tuple[float, float, float] = (-1000.0, -1000.0, -1000.0)  # bottom centre, camera
+    rotation_y: float = -10.0
+    score: float | None = None
+
+    def to_line(self) -> str:
+        """The object as one KITTI label line (16 fields when it has a score)."""
+        f = [self.type, f"{self.truncated:.2f}", f"{int(self.occluded):d}", f"{self.alpha:.2f}",
+             *(f"{v:.2f}" for v in self.bbox), *(f"{v:.2f}" for v in self.dimensions),
+             *(f"{v:.2f}" for v in self.location), f"{self.rotation_y:.2f}"]
+        if self.score is not None:
+            f.append(f"{self.score:.4f}")
+        return " ".join(f)
+
+
+def parse_label_line(line: str, path: str | None = None, lineno: int | None = None) -> KittiObject:
+    """Parse one KITTI label line. Raises :class:`LabelError` naming the file and line."""
+    where = f"line {lineno}: " if lineno is not None else ""
+    f = line.split()
+    if len(f) not in (15, 16):
+        raise LabelError(f"{where}expected 15 or 16 fields, got {len(f)}", path)
+    try:
+        v = [float(x) for x in f[1:]]
+    except ValueError:
+        raise LabelError(f"{where}a field after the type is not a number", path) from None
+    if not all(math.isfinite(x) for x in v):
+        raise LabelError(f"{where}a field is NaN or inf", path)
+    return KittiObject(f[0], v[0], int(v[1]), v[2], tuple(v[3:7]), tuple(v[7:10]), tuple(v[10:13]),
+                       v[13], v[14] if len(v) == 15 else None)
+
+
+def read_label(path: str | os.PathLike) -> list[KittiObject]:
+    """Read a KITTI label_2 file (ground truth, or results with a 16th score column)."""
+    path = os.fspath(path)
+    try:
+        with open(path) as f:
+            text = f.read()
+    except OSError as e:
+        raise LabelError(f"cannot read label: {e.strerror}", path) from None
+    return [parse_label_line(line, path, n) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+
+
+def format_label(objects: list[KittiObject]) -> str:
+    return "".join(o.to_line() + "\n" for o in objects)
+
+
+# --- frame conversion -------------------------------------------------------------------------
+
+def objects_to_velo_boxes(objects: list[KittiObject], calib: Calib) -> np.ndarray:
+    """KITTI camera-frame objects -> (M, 7) Velodyne boxes ``x y z l w h yaw`` (centre)."""
+    if not objects:
+        return np.zeros((0, 7))
+    loc = np.array([o.location for o in objects], dtype=np.float64)
+    h, w, l = np.array([o.dimensions for o in objects], dtype=np.float64).T
+    ry = np.array([o.rotation_y for o in objects], dtype=np.float64)
+    centre_cam = loc.copy()
+    centre_cam[:, 1] -= h / 2  # camera y points down: the centre is h/2 above the bottom
+    centre = calib.cam_to_velo(centre_cam)
+    # heading: rotation_y = 0 points along camera +x; map the heading vector itself
+    head_cam = np.stack([np.cos(ry), np.zeros_like(ry), -np.sin(ry)], axis=1)
+    R = np.linalg.inv(calib.velo_to_rect)[:3, :3]
+    head = head_cam @ R.T
+    yaw = np.arctan2(head[:, 1], head[:, 0])
+    return np.column_stack([centre, l, w, h, yaw])
+
+
+def velo_box_to_object(box: np.ndarray, calib: Calib, type_: str, score: float | None = None,
+                       image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> KittiObject:
+    """A Velodyne box ``(7,)`` -> a KITTI label object in the camera frame.
+
+    The 2D box is the projection of the box's 8 corners through P2, clipped to the image
+    (width, height). Truncation and occlusion are unknown for a prediction and written as -1.
+    Alpha is ``rotation_y - atan2(x, z)`` of the box centre. A box wholly behind the camera
+    gets an empty 2D box (0 0 0 0); callers that write KITTI results should drop those.
+    """
+    from ..geometry import box_corners
+
+    x, y, z, l, w, h, yaw = (float(v) for v in box)
+    T = calib.velo_to_rect
+    bottom = calib.velo_to_cam(np.array([[x, y, z - h / 2]]))[0]
+    head = T[:3, :3] @ np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    ry = math.atan2(-head[2], head[0])
+    alpha = ry - math.atan2(bottom[0], bottom[2])
+    alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
+    corners = calib.velo_to_cam(box_corners(np.asarray(box, dtype=np.float64)[None])[0])
+    bbox = project_box_2d(corners, calib, image_size)
+    return KittiObject(type_, -1.0, -1, alpha, bbox, (h, w, l), tuple(bottom), ry, score)
+
+
+def project_box_2d(corners_cam: np.ndarray, calib: Calib,
+                   image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> tuple[float, float, float, float]:
+    """2D box (x1, y1, x2, y2) of camera-frame points (8, 3), clipped to the image.
+
+    Corners behind the image plane are clipped against z = 0.1 m along the box edges first,
+    so a box that straddles the camera projects correctly. Returns (0, 0, 0, 0) when nothing
+    is in front of the camera or the box falls outside the image.
+    """
+    c = np.asarray(corners_cam, dtype=np.float64)
+    near = 0.1
+    front = c[:, 2] > near
+    if not front.any():
+        return (0.0, 0.0, 0.0, 0.0)
+    pts = [c[front]]
+    if not front.all():  # add where the 12 edges cross the near plane
+        edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+        for a, b in edges:
+            if front[a] != front[b]:
+                t = (near - c[a, 2]) / (c[b, 2] - c[a, 2])
+                pts.append((c[a] + t * (c[b] - c[a]))[None])
+    uv, _ = calib.cam_to_image(np.concatenate(pts))
+    W, H = image_size
+    x1, y1 = np.clip(uv.min(0), 0, [W - 1, H - 1])
+    x2, y2 = np.clip(uv.max(0), 0, [W - 1, H - 1])
+    if x2 <= x1 or y2 <= y1:
+        return (0.0, 0.0, 0.0, 0.0)
+    return (float(x1), float(y1), float(x2), float(y2))
+
+
+def with_score(obj: KittiObject, score: float) -> KittiObject:
+    return replace(obj, score=score)
