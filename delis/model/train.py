@@ -1,0 +1,246 @@
+"""Train the PointNet classifier on a :class:`delis.model.data.ClusterSet`.
+
+Every epoch draws a fresh 128-point sample of every object after augmentation on the
+metre-valued points:
+
+* structure (per object, before resampling): random point dropout, a random clipping plane
+  (one side of the object cut away, as by occlusion), a displaced crop (only the points near
+  a point displaced from the centre, as by a segmentation that cut the object short);
+* geometry (per draw): rotation about z, isotropic scaling, Gaussian jitter.
+
+Loss: cross-entropy with label smoothing (0.2) and class weights (or a class-balanced
+sampler) plus the feature-transform regulariser. AdamW with cosine decay; early stopping
+on the validation loss (plain cross-entropy on fixed validation draws), keeping the best
+weights. torch is imported inside the functions.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .data import CLASSES, ClusterSet, inputs_from_raw
+from ..sample import SampleConfig, resample_indices
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Augmentation of training objects (metres). Set a probability to 0 to switch one off.
+
+    rotate: random rotation about z (uniform over the full circle).
+    scale: (low, high) of a uniform isotropic scale factor.
+    jitter: std of Gaussian jitter per coordinate (m), clipped at 3 std.
+    dropout_max: drop a uniform fraction in [0, dropout_max] of the points.
+    clip_prob: chance of a random clipping plane that keeps 50-90% of the points.
+    crop_prob: chance of a displaced crop (points within 60-100% of the radius of a centre
+        displaced by up to 30% of the radius).
+    min_points: an operation that would leave fewer points is skipped.
+    """
+
+    rotate: bool = True
+    scale: tuple[float, float] = (0.9, 1.1)
+    jitter: float = 0.01
+    dropout_max: float = 0.3
+    clip_prob: float = 0.3
+    crop_prob: float = 0.2
+    min_points: int = 10
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training options (the defaults train the bundled model).
+
+    epochs: upper bound on epochs; patience: stop after this many epochs without a lower
+    validation loss. batch_size, lr (AdamW, cosine decay to 0 over ``epochs``),
+    weight_decay, label_smoothing (0.2). balance: ``"weights"`` (class-weighted loss),
+    ``"sampler"`` (class-balanced sampling) or ``"none"``. val_fraction: share of the
+    training objects held out when no validation set is given (split by object).
+    threads: torch threads (None: torch's default). seed: everything random.
+    """
+
+    epochs: int = 60
+    patience: int = 12
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    label_smoothing: float = 0.2
+    balance: str = "weights"
+    val_fraction: float = 0.15
+    n_points: int = 128
+    threads: int | None = None
+    seed: int = 0
+    augment: AugmentConfig = AugmentConfig()
+
+
+def augment_structure(p: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Dropout, clipping plane and displaced crop on one object (n, 3) -> (m, 3)."""
+    n = len(p)
+    lo = cfg.min_points
+    if cfg.dropout_max > 0 and n > lo:
+        keep = rng.random(n) >= rng.uniform(0, cfg.dropout_max)
+        if keep.sum() >= lo:
+            p = p[keep]
+    if cfg.clip_prob > 0 and rng.random() < cfg.clip_prob and len(p) > lo:
+        a = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.cos(a), np.sin(a), rng.uniform(-0.3, 0.3)])
+        s = p @ d
+        cut = np.quantile(s, rng.uniform(0.5, 0.9))
+        keep = s <= cut
+        if keep.sum() >= lo:
+            p = p[keep]
+    if cfg.crop_prob > 0 and rng.random() < cfg.crop_prob and len(p) > lo:
+        c = p.mean(0)
+        r = np.sqrt(((p - c) ** 2).sum(1)).max()
+        off = rng.normal(size=3)
+        off[2] *= 0.3
+        off *= rng.uniform(0, 0.3) * r / max(np.linalg.norm(off), 1e-9)
+        keep = np.sqrt(((p - c - off) ** 2).sum(1)) <= rng.uniform(0.6, 1.0) * r
+        if keep.sum() >= lo:
+            p = p[keep]
+    return p
+
+
+def augment_geometry(raw: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Rotation about z (about each cluster's mean), scaling, jitter: (K, n, 3) -> (K, n, 3)."""
+    K = len(raw)
+    c = raw.mean(1, keepdims=True)
+    x = raw - c
+    if cfg.rotate:
+        a = rng.uniform(0, 2 * np.pi, K)
+        ca, sa = np.cos(a)[:, None], np.sin(a)[:, None]
+        x0, y0 = x[..., 0].copy(), x[..., 1].copy()
+        x[..., 0] = ca * x0 - sa * y0
+        x[..., 1] = sa * x0 + ca * y0
+    lo, hi = cfg.scale
+    x *= rng.uniform(lo, hi, (K, 1, 1))
+    if cfg.jitter > 0:
+        x += np.clip(rng.normal(0, cfg.jitter, x.shape), -3 * cfg.jitter, 3 * cfg.jitter)
+    return (x + c).astype(np.float32)
+
+
+def draw_batch(clusters: ClusterSet, idx: np.ndarray, n_points: int, rng: np.random.Generator,
+               augment: AugmentConfig | None) -> tuple[np.ndarray, np.ndarray]:
+    """One draw of ``clusters[idx]``: -> (normalised (B, n, 3), extent (B, 4)); augmented
+    when ``augment`` is given."""
+    scfg = SampleConfig(n_points=n_points, min_points=1)
+    raw = np.empty((len(idx), n_points, 3), np.float32)
+    for j, i in enumerate(idx):
+        p = clusters.points[i]
+        if augment is not None:
+            p = augment_structure(p, augment, rng)
+        raw[j] = p[resample_indices(len(p), scfg, rng, p)]
+    if augment is not None:
+        raw = augment_geometry(raw, augment, rng)
+    return inputs_from_raw(raw)
+
+
+def split_train_val(clusters: ClusterSet, fraction: float, seed: int) -> tuple[ClusterSet, ClusterSet]:
+    """Stratified random split by object."""
+    rng = np.random.default_rng(seed)
+    val = []
+    for c in range(len(CLASSES)):
+        idx = np.flatnonzero(clusters.labels == c)
+        rng.shuffle(idx)
+        val.extend(idx[: int(round(len(idx) * fraction))])
+    mask = np.zeros(len(clusters), bool)
+    mask[val] = True
+    return clusters.subset(np.flatnonzero(~mask)), clusters.subset(np.flatnonzero(mask))
+
+
+def train_model(train: ClusterSet, val: ClusterSet | None = None, model_cfg=None,
+                cfg: TrainConfig = TrainConfig(), progress: bool = True, log=None):
+    """Train a :class:`PointNet` -> (model in eval mode with the best weights, history dict).
+
+    train/val: labelled cluster sets (val None: ``cfg.val_fraction`` of train is held out).
+    history: per-epoch ``train_loss``, ``val_loss``, ``val_acc`` and ``best_epoch``.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from .pointnet import PointNet, PointNetConfig
+
+    if not train.has_labels or len(train) == 0:
+        raise ValueError("training needs labelled clusters")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    if val is None or len(val) == 0:
+        train, val = split_train_val(train, cfg.val_fraction, cfg.seed)
+    model_cfg = model_cfg or PointNetConfig(n_classes=len(CLASSES))
+    model = PointNet(model_cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    counts = np.bincount(train.labels, minlength=len(CLASSES)).astype(np.float64)
+    present = counts > 0
+    w = np.zeros(len(CLASSES))
+    w[present] = counts.sum() / (present.sum() * counts[present])
+    weight = torch.tensor(w, dtype=torch.float32) if cfg.balance == "weights" else None
+    steps_per_epoch = max(1, math.ceil(len(train) / cfg.batch_size))
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
+
+    # fixed validation draws (no augmentation)
+    vrng = np.random.default_rng(cfg.seed + 1)
+    vx, ve = draw_batch(val, np.arange(len(val)), cfg.n_points, vrng, None)
+    vx, ve = torch.from_numpy(vx), torch.from_numpy(ve)
+    vy = torch.from_numpy(val.labels)
+
+    hist = {"train_loss": [], "val_loss": [], "val_acc": [], "best_epoch": -1}
+    best, best_state, bad = float("inf"), None, 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg.epochs, desc="train", unit="epoch", file=sys.stderr, leave=False)
+    for epoch in range(cfg.epochs):
+        model.train()
+        if cfg.balance == "sampler":
+            pw = w[train.labels]
+            order = rng.choice(len(train), size=len(train), replace=True, p=pw / pw.sum())
+        else:
+            order = rng.permutation(len(train))
+        tot, nb = 0.0, 0
+        for s in range(0, len(order), cfg.batch_size):
+            idx = order[s:s + cfg.batch_size]
+            if len(idx) < 2:  # batch norm needs two samples
+                continue
+            x, e = draw_batch(train, idx, cfg.n_points, rng, cfg.augment)
+            y = torch.from_numpy(train.labels[idx])
+            logits, reg = model(torch.from_numpy(x), torch.from_numpy(e))
+            loss = F.cross_entropy(logits, y, weight=weight, label_smoothing=cfg.label_smoothing) + reg
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += float(loss.detach())
+            nb += 1
+        model.eval()
+        with torch.no_grad():
+            logits = torch.cat([model(vx[i:i + 512], ve[i:i + 512])[0] for i in range(0, len(vx), 512)])
+            vloss = float(F.cross_entropy(logits, vy))
+            vacc = float((logits.argmax(1) == vy).float().mean())
+        hist["train_loss"].append(tot / max(nb, 1))
+        hist["val_loss"].append(vloss)
+        hist["val_acc"].append(vacc)
+        if vloss < best - 1e-4:
+            best, bad = vloss, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            hist["best_epoch"] = epoch
+        else:
+            bad += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{tot / max(nb, 1):.3f}", val_loss=f"{vloss:.3f}", val_acc=f"{vacc:.3f}")
+        if log is not None:
+            log(f"epoch {epoch + 1}: train_loss {tot / max(nb, 1):.4f} val_loss {vloss:.4f} val_acc {vacc:.4f}")
+        if bad >= cfg.patience:
+            break
+    if bar is not None:
+        bar.close()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    hist["epochs_run"] = len(hist["val_loss"])
+    hist["config"] = {k: (v if not isinstance(v, AugmentConfig) else asdict(v)) for k, v in asdict(cfg).items()}
+    return model, hist
