@@ -1,0 +1,111 @@
+"""From per-point labels to one record per cluster: centroid, box, resampled network input.
+
+:class:`Segments` mirrors the ``<out>/<frame>.npz`` that ``delis segment`` writes (see
+:mod:`delis.io.writers`), so what a later stage reads is what this one made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .geometry import fit_box
+from .sample import SampleConfig, normalize, resample_indices
+
+
+@dataclass
+class Segments:
+    """The clusters of one scan.
+
+    labels: (N,) int32 cluster id per input point (index into the arrays below), -1 = ground,
+        cropped, unclustered or dropped.
+    centroids: (K, 3) float32, mean of the cluster's points (the DELIS centroid).
+    n_points: (K,) int32 points in the cluster.
+    boxes: (K, 7) float32 oriented boxes ``x y z l w h yaw`` (see :mod:`delis.geometry`).
+    raw_points: (K, P, 3) float32 the resampled points in metres, Velodyne frame.
+    points: (K, P, 3) float32 the same, normalised (:func:`delis.sample.normalize`): network input.
+    frame, source: frame id and the scan's path.
+    calib_*: the scan's calib matrices, or None.
+    class_names, class_ids, scores, class_scores: filled by ``delis classify``.
+    """
+
+    labels: np.ndarray
+    centroids: np.ndarray
+    n_points: np.ndarray
+    boxes: np.ndarray
+    raw_points: np.ndarray
+    points: np.ndarray
+    frame: str = ""
+    source: str = ""
+    calib_P2: np.ndarray | None = None
+    calib_R0_rect: np.ndarray | None = None
+    calib_Tr_velo_to_cam: np.ndarray | None = None
+    class_names: np.ndarray | None = None
+    class_ids: np.ndarray | None = None
+    scores: np.ndarray | None = None
+    class_scores: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.n_points)
+
+    @property
+    def calib(self):
+        from .io.kitti import Calib
+
+        if self.calib_P2 is None:
+            return None
+        return Calib(self.calib_P2, self.calib_R0_rect, self.calib_Tr_velo_to_cam, self.source)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Every field that is set, as numpy arrays (what ``np.savez`` takes)."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                out[f.name] = np.asarray(v)
+        return out
+
+
+def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, seed: int = 0,
+                   box_method: str = "min_area") -> Segments:
+    """Cluster records from per-point labels.
+
+    points: (N, >=3) the scan; labels: (N,) int32 with clusters 0..K-1 and -1 for none.
+    Clusters too small to resample (``cfg.min_points``) are dropped and their points set to -1;
+    the rest are renumbered 0..K'-1 in the order of their first label. The same seed gives the
+    same resampled points.
+    """
+    rng = np.random.default_rng(seed)
+    labels = np.asarray(labels, dtype=np.int32).copy()
+    k = int(labels.max()) + 1 if len(labels) and labels.max() >= 0 else 0
+    xyz = np.asarray(points[:, :3], dtype=np.float64)
+    order = np.argsort(labels, kind="stable")
+    sl = labels[order]
+    first = np.searchsorted(sl, np.arange(k + 1))
+    P = cfg.n_points
+    cents, counts, boxes, raws = [], [], [], []
+    new_id = np.full(max(k, 1), -1, dtype=np.int32)
+    for c in range(k):
+        idx = order[first[c]:first[c + 1]]
+        pick = resample_indices(len(idx), cfg, rng, xyz[idx])
+        if pick is None:
+            continue
+        pts = xyz[idx]
+        new_id[c] = len(counts)
+        cents.append(pts.mean(0))
+        counts.append(len(idx))
+        boxes.append(fit_box(pts, box_method))
+        raws.append(pts[pick])
+    valid = labels >= 0
+    labels[valid] = new_id[labels[valid]]
+    K = len(counts)
+    raw = np.array(raws, dtype=np.float32).reshape(K, P, 3)
+    return Segments(
+        labels=labels,
+        centroids=np.array(cents, dtype=np.float32).reshape(K, 3),
+        n_points=np.array(counts, dtype=np.int32),
+        boxes=np.array(boxes, dtype=np.float32).reshape(K, 7),
+        raw_points=raw,
+        points=normalize(raw) if K else np.zeros((0, P, 3), np.float32),
+    )

@@ -1,0 +1,46 @@
+"""Range crop: which points are kept, by distance, height and (optionally) the camera's view."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import CalibError
+from .io.kitti import KITTI_IMAGE_SIZE, Calib
+
+
+@dataclass(frozen=True)
+class CropConfig:
+    """Range crop options.
+
+    min_range, max_range: kept points lie this far from the sensor in BEV, metres.
+        min_range drops the ego vehicle's own returns.
+    min_z, max_z: kept height band, metres in the Velodyne frame (the sensor is at 0, the road near -1.73).
+    camera_fov: keep only points that project into the camera image (P2); needs a calib.
+    image_size: (width, height) of the image for the camera crop.
+    """
+
+    min_range: float = 2.5
+    max_range: float = 60.0
+    min_z: float = -3.0
+    max_z: float = 1.5
+    camera_fov: bool = False
+    image_size: tuple[int, int] = KITTI_IMAGE_SIZE
+
+
+def crop_mask(points: np.ndarray, cfg: CropConfig = CropConfig(), calib: Calib | None = None,
+              path: str | None = None) -> np.ndarray:
+    """(N, >=3) points -> (N,) bool, True where the point is kept."""
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    r2 = x * x + y * y
+    keep = (r2 >= cfg.min_range ** 2) & (r2 <= cfg.max_range ** 2) & (z >= cfg.min_z) & (z <= cfg.max_z)
+    if cfg.camera_fov:
+        if calib is None:
+            raise CalibError("the camera field-of-view crop needs a calib, and this scan has none", path)
+        idx = np.flatnonzero(keep)
+        uv, depth = calib.cam_to_image(calib.velo_to_cam(points[idx, :3]))
+        W, H = cfg.image_size
+        inside = (depth > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        keep[idx[~inside]] = False
+    return keep

@@ -1,0 +1,93 @@
+"""Output files: segment/classify npz, JSON Lines records, KITTI label files.
+
+Every file is written to a temporary name in its own directory and renamed into place, so a
+crash never leaves half a file; an existing file is replaced only when asked to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, OutputExistsError
+
+
+def check_writable(path: str | os.PathLike, overwrite: bool) -> None:
+    """Raise :class:`OutputExistsError` when ``path`` exists and overwrite is off."""
+    if not overwrite and os.path.exists(path):
+        raise OutputExistsError("output exists; pass --overwrite to replace it, or --skip-existing to skip it", path)
+
+
+def atomic_write(path: str | os.PathLike, write, overwrite: bool = False, mode: str = "wb") -> None:
+    """Write through ``write(fileobj)`` to a temp file beside ``path``, then rename it into place."""
+    path = os.fspath(path)
+    check_writable(path, overwrite)
+    d = os.path.dirname(path) or "."
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".part")
+    try:
+        with os.fdopen(fd, mode) as f:
+            write(f)
+        if not overwrite and os.path.exists(path):  # appeared while we wrote
+            raise OutputExistsError("output appeared while writing; not replaced", path)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_segments(path: str | os.PathLike, segments, overwrite: bool = False) -> None:
+    """Write :class:`~delis.clusters.Segments` as an npz (uncompressed: it is read back at once)."""
+    arrays = segments.to_arrays()
+    atomic_write(path, lambda f: np.savez(f, **arrays), overwrite)
+
+
+def read_segments(path: str | os.PathLike):
+    """Read a segment or classify npz back into :class:`~delis.clusters.Segments`."""
+    from ..clusters import Segments
+
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise InputError(f"cannot read segments npz: {e}", path) from None
+    need = ("labels", "centroids", "n_points", "boxes", "points")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise InputError(f"not a delis segment file: no {', '.join(missing)}", path)
+    if "raw_points" not in data:
+        data["raw_points"] = data["points"]
+    for k in ("frame", "source"):
+        data[k] = str(data[k]) if k in data else (Path(path).stem if k == "frame" else path)
+    return Segments(**data)
+
+
+def _r(v, nd=3):
+    return [round(float(x), nd) for x in v]
+
+
+def cluster_records(segments) -> list[dict]:
+    """One JSON-ready dict per cluster: frame, cluster, n_points, centroid, box (+ class, score)."""
+    out = []
+    for k in range(len(segments)):
+        b = segments.boxes[k]
+        rec = {"frame": segments.frame, "cluster": k, "n_points": int(segments.n_points[k]),
+               "centroid": _r(segments.centroids[k]),
+               "box": {"center": _r(b[:3]), "size": _r(b[3:6]), "yaw": round(float(b[6]), 4)}}
+        if segments.class_ids is not None:
+            rec["class"] = str(segments.class_names[segments.class_ids[k]])
+            rec["score"] = round(float(segments.scores[k]), 4)
+        out.append(rec)
+    return out
+
+
+def write_jsonl(records, stream) -> None:
+    for r in records:
+        stream.write(json.dumps(r, separators=(",", ":")) + "\n")

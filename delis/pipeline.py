@@ -1,0 +1,75 @@
+"""The order of the stages, and nothing else: scan -> ground -> crop -> segment -> clusters."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .clusters import Segments, build_segments
+from .crop import CropConfig, crop_mask
+from .errors import InputError
+from .ground import GroundConfig, ground_mask
+from .io.readers import Scan
+from .sample import SampleConfig
+from .segment import SegmentConfig, segment
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """All stage options. ``seed`` drives the resampling; ``box_method`` the box fit."""
+
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    crop: CropConfig = field(default_factory=CropConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    sample: SampleConfig = field(default_factory=SampleConfig)
+    box_method: str = "min_area"
+    seed: int = 0
+
+
+class NonFiniteWarning(UserWarning):
+    """A scan held NaN or inf coordinates; those points were dropped (labels -1)."""
+
+
+def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: dict | None = None) -> Segments:
+    """Segment one scan. Returns :class:`Segments` with labels for every point of ``scan.points``.
+
+    Points with NaN or inf coordinates are dropped with a :class:`NonFiniteWarning` naming the
+    file; a scan with no finite point is an :class:`InputError`. ``timings``, when given, gets
+    the seconds spent in each stage.
+    """
+    t0 = time.perf_counter()
+    pts = scan.points
+    finite = np.isfinite(pts[:, :3]).all(axis=1)
+    n_bad = int(len(pts) - finite.sum())
+    if n_bad == len(pts):
+        raise InputError("every point has a NaN or inf coordinate", scan.path)
+    if n_bad:
+        warnings.warn(f"{scan.path}: dropped {n_bad} points with NaN or inf coordinates", NonFiniteWarning,
+                      stacklevel=2)
+    sel = np.flatnonzero(finite)
+    p = pts[sel]
+    t1 = time.perf_counter()
+    keep = ~ground_mask(p, cfg.ground)
+    t2 = time.perf_counter()
+    keep &= crop_mask(p, cfg.crop, scan.calib, scan.path)
+    kept = sel[keep]
+    t3 = time.perf_counter()
+    sub = segment(pts[kept], cfg.segment)
+    t4 = time.perf_counter()
+    labels = np.full(len(pts), -1, dtype=np.int32)
+    labels[kept] = sub
+    segs = build_segments(pts, labels, cfg.sample, seed=cfg.seed, box_method=cfg.box_method)
+    t5 = time.perf_counter()
+    segs.frame, segs.source = scan.frame, scan.path
+    if scan.calib is not None:
+        segs.calib_P2 = scan.calib.P2
+        segs.calib_R0_rect = scan.calib.R0_rect
+        segs.calib_Tr_velo_to_cam = scan.calib.Tr_velo_to_cam
+    if timings is not None:
+        for k, v in (("finite", t1 - t0), ("ground", t2 - t1), ("crop", t3 - t2), ("segment", t4 - t3),
+                     ("clusters", t5 - t4)):
+            timings[k] = timings.get(k, 0.0) + v
+    return segs
