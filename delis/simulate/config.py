@@ -1,0 +1,128 @@
+"""Options of the simulator: the sensor and the scene generator.
+
+Both are frozen dataclasses with documented defaults; ``delis simulate`` maps its flags onto
+them and nothing else holds a default.
+
+Measured on the real KITTI scans in ``../shared/kitti`` (``scripts/compare_sim_real.py``):
+consecutive points of one ring are 0.18 deg apart in azimuth (about 2000 points per ring,
+1900 returned), so the default is 2000 columns. The HDL-64E data sheet's finer 0.08 deg step
+(4500 columns, 288k rays) would give well over twice KITTI's 110-130k points per scan; set
+``n_columns=4500`` to get it anyway.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def hdl64_elevations_deg(top: float = 2.7, split: float = -7.6, bottom: float = -23.7) -> np.ndarray:
+    """(64,) float64 beam elevation angles in degrees, top beam first.
+
+    The HDL-64E's two blocks of 32 lasers: a dense upper block (1/3 deg apart) from ``top`` to
+    ``split`` and a sparser lower block (1/2 deg apart) from ``split - 0.5`` to ``bottom``.
+    The data sheet gives +2.0 / -8.33 / -24.8 deg; the defaults are what the real KITTI scans
+    show (elevation of the points seen from the origin of the Velodyne frame: 99.99th
+    percentile +2.73 deg, 0.01st percentile -23.7 deg in training frames 000000-000003).
+    """
+    return np.concatenate([np.linspace(top, split, 32), np.linspace(split - 0.5, bottom, 32)])
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """A spinning LiDAR, mounted as KITTI mounted its Velodyne HDL-64E.
+
+    The Velodyne frame has its origin at the sensor (x forward, y left, z up); the ground
+    under the car is at ``z = -mount_height``.
+    """
+
+    #: Beam elevations in degrees, top first; ``None`` = :func:`hdl64_elevations_deg`.
+    elevations_deg: tuple[float, ...] | None = None
+    #: Columns per revolution (azimuth step = 360 / n_columns deg; 2000 = 0.18 deg as in KITTI).
+    n_columns: int = 2000
+    #: Height of the sensor above the road under the car, metres.
+    mount_height: float = 1.73
+    #: Maximum range, metres; nothing further returns.
+    max_range: float = 120.0
+    #: Minimum range, metres (returns closer than this are dropped).
+    min_range: float = 0.9
+    #: Gaussian range noise (standard deviation), metres.
+    range_noise: float = 0.02
+    #: Probability that any return is lost at random.
+    drop_random: float = 0.02
+    #: Weak-return model: a return of reflectivity ``rho`` hit at incidence cosine ``c`` at
+    #: range ``r`` is kept with probability ``sigmoid((ln(rho * c / r^2) - ln(q)) / width)``
+    #: where ``q = weak_return_threshold``; the default keeps asphalt (rho 0.22) at 50 m and
+    #: 2 deg grazing incidence half the time, as the real scans' far ground rings show.
+    weak_return_threshold: float = 2.0e-6
+    #: Softness of the weak-return cut (natural-log units).
+    weak_return_width: float = 0.5
+    #: Probability that a ray hitting glass (car windows, building windows) returns a point.
+    glass_return: float = 0.25
+    #: Model the recording car itself (roof, bonnet and boot under the sensor swallow the
+    #: lowest beams to the front and back, as in KITTI).
+    ego_vehicle: bool = True
+    #: Standard deviation of the multiplicative (log-normal) reflectance noise.
+    reflectance_noise: float = 0.15
+
+    def elevations(self) -> np.ndarray:
+        """(B,) float64 beam elevations in radians, top first."""
+        e = hdl64_elevations_deg() if self.elevations_deg is None else np.asarray(self.elevations_deg, float)
+        return np.radians(e)
+
+    def azimuths(self) -> np.ndarray:
+        """(C,) float64 column azimuths in radians, from -pi, counter-clockwise."""
+        return -np.pi + (np.arange(self.n_columns) + 0.5) * (2 * np.pi / self.n_columns)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """How random street scenes are drawn (counts are expected values of Poisson draws
+    per 100 m of street unless stated otherwise)."""
+
+    #: Street extent along the road, metres behind (negative) and ahead of the sensor.
+    extent_back: float = 60.0
+    extent_ahead: float = 90.0
+    #: Road half-width range on each side of the ego lane, metres (min, max).
+    road_half_width: tuple[float, float] = (3.5, 8.0)
+    #: Sidewalk width range, metres.
+    sidewalk_width: tuple[float, float] = (1.5, 4.0)
+    #: Kerb height (sidewalk above road), metres.
+    kerb_height: tuple[float, float] = (0.12, 0.18)
+    #: Largest road yaw relative to the car, radians.
+    max_road_yaw: float = 0.25
+    #: Largest longitudinal slope (rise per metre) and curvature (1/m) of the road profile.
+    max_slope: float = 0.04
+    max_curvature: float = 2.0e-4
+    #: Parked vehicles per 100 m per side of the street (each side is either parked-up or not).
+    parked_per_100m: float = 14.0
+    #: Probability that a side of the street has a parking row.
+    parking_side_prob: float = 0.7
+    #: Moving vehicles on the road, per 100 m.
+    moving_per_100m: float = 4.0
+    #: Share of vehicles that are vans / trucks (the rest are cars).
+    van_share: float = 0.12
+    truck_share: float = 0.05
+    #: Pedestrians on the sidewalks per 100 m (singles; groups add more), and groups per 100 m.
+    pedestrians_per_100m: float = 6.0
+    groups_per_100m: float = 1.5
+    #: Share of pedestrians that are children.
+    child_share: float = 0.15
+    #: Cyclists per 100 m.
+    cyclists_per_100m: float = 2.0
+    #: Misc objects (trailers) per 100 m.
+    misc_per_100m: float = 0.5
+    #: Poles and signs per 100 m per side.
+    poles_per_100m: float = 6.0
+    #: Trees and bushes per 100 m per side (on a side that has no buildings right at the walk).
+    trees_per_100m: float = 12.0
+    bushes_per_100m: float = 6.0
+    #: Probability that a side of the street is lined with buildings (else terrain, fence, trees).
+    building_side_prob: float = 0.75
+    #: Free radius around the sensor where no object is placed, metres.
+    ego_clearance: float = 3.0
+    #: Objects beyond this range (m), or whose 2D box is lower than ``dontcare_min_height``
+    #: pixels, are written as DontCare, as KITTI does for far and tiny objects.
+    label_max_range: float = 70.0
+    dontcare_min_height: float = 18.0
