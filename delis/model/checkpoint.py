@@ -46,6 +46,7 @@ def save_checkpoint(path, model, classes, n_points: int = 128, meta: dict | None
     os.close(fd)
     try:
         torch.save(ckpt, tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

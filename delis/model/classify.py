@@ -114,3 +114,74 @@ def format_report(fig: dict) -> str:
     if fig["n"]:
         lines.append(f"Accuracy: {100 * fig['accuracy']:.1f}% ({int(np.trace(cm))}/{fig['n']} clusters)")
     return "\n".join(lines)
+
+
+# --- segments ---------------------------------------------------------------------------------
+
+def classify_segments(segments, clf: Classifier):
+    """Fill ``class_names`` (C,), ``class_ids`` (K,) int32, ``scores`` (K,) float32 and
+    ``class_scores`` (K, C) float32 of a :class:`delis.clusters.Segments` (in place; returned).
+
+    The classifier sees ``raw_points`` (metres): normalised for the network, with their
+    extents as the size features. Resampled clusters of another size than the model's
+    ``n_points`` are resampled again.
+    """
+    raw = np.asarray(segments.raw_points, dtype=np.float32)
+    if len(raw) and raw.shape[1] != clf.n_points:
+        probs = clf.predict_clusters(list(raw))
+    else:
+        probs = clf.predict_raw(raw.reshape(len(raw), -1, 3) if len(raw) else np.zeros((0, clf.n_points, 3)))
+    segments.class_names = np.array(clf.classes)
+    segments.class_scores = probs.astype(np.float32)
+    segments.class_ids = (probs.argmax(1) if len(probs) else np.zeros(0)).astype(np.int32)
+    segments.scores = (probs.max(1) if len(probs) else np.zeros(0)).astype(np.float32)
+    return segments
+
+
+def kitti_objects(segments) -> list:
+    """KITTI label objects (camera frame, score in the 16th column) for classified segments
+    with a calib; boxes wholly behind the camera or outside the image are dropped."""
+    from ..io.kitti import velo_box_to_object
+
+    calib = segments.calib
+    if calib is None:
+        return []
+    out = []
+    for k in range(len(segments)):
+        obj = velo_box_to_object(np.asarray(segments.boxes[k], np.float64), calib,
+                                 str(segments.class_names[segments.class_ids[k]]), float(segments.scores[k]))
+        x1, y1, x2, y2 = obj.bbox
+        if x2 <= x1 or y2 <= y1:
+            continue
+        out.append(obj)
+    return out
+
+
+def write_classified(segments, out_dir: str, overwrite: bool = False) -> list[str]:
+    """Write ``<out>/<frame>.npz`` and, with a calib, ``<out>/<frame>.txt`` (atomic). -> paths."""
+    from ..io.kitti import format_label
+    from ..io.writers import atomic_write, write_segments
+
+    npz = os.path.join(out_dir, f"{segments.frame}.npz")
+    write_segments(npz, segments, overwrite=overwrite)
+    paths = [npz]
+    if segments.calib is not None:
+        txt = os.path.join(out_dir, f"{segments.frame}.txt")
+        text = format_label(kitti_objects(segments))
+        atomic_write(txt, lambda f: f.write(text), overwrite=overwrite, mode="w")
+        paths.append(txt)
+    return paths
+
+
+def cluster_file_records(clusters, probs: np.ndarray, classes, source: str) -> list[dict]:
+    """JSON Lines records for a pre-cut cluster file: file, cluster, class, score, scores{},
+    and ``label`` (the true class) when the file has labels."""
+    recs = []
+    ids = probs.argmax(1) if len(probs) else []
+    for i, c in enumerate(ids):
+        r = {"file": source, "cluster": i, "class": classes[c], "score": round(float(probs[i, c]), 4),
+             "scores": {n: round(float(probs[i, j]), 4) for j, n in enumerate(classes)}}
+        if clusters.labels[i] >= 0:
+            r["label"] = CLASSES[clusters.labels[i]]
+        recs.append(r)
+    return recs

@@ -299,3 +299,49 @@ def inputs_from_raw(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if len(raw) == 0:
         return np.zeros((0,) + raw.shape[1:], np.float32), np.zeros((0, 4), np.float32)
     return normalize(raw), shape_features(raw)
+
+
+def load_data(specs, background: bool = False, pipeline_cfg=None, margin: float = 0.2,
+              min_points: int = 10, max_background: int = 30, seed: int = 0,
+              progress: bool = True) -> ClusterSet:
+    """Labelled clusters from every spec: a cluster file (``.npz`` with ``points``, ``.h5``) or
+    any scan input :func:`delis.io.readers.open_inputs` reads, with ground truth (KITTI
+    object roots with label_2, SemanticKITTI sequences with labels, simulated scenes).
+    Each object's group is ``<spec>:<frame>`` (for leave-frames-out splits)."""
+    import sys
+    import zipfile
+
+    rng = np.random.default_rng(seed)
+    sets = []
+    for spec in specs:
+        spec = os.fspath(spec)
+        ext = os.path.splitext(spec)[1].lower()
+        if ext in (".h5", ".hdf5") or (ext == ".npz" and os.path.isfile(spec)):
+            if ext == ".npz":
+                try:
+                    with zipfile.ZipFile(spec) as z:
+                        keys = {n[:-4] for n in z.namelist()}
+                except (OSError, zipfile.BadZipFile) as e:
+                    raise InputError(f"cannot read npz: {e}", spec) from None
+                if not is_cluster_file(keys):
+                    raise InputError("a segment npz has no labels to train on; give a cluster file or "
+                                     "scans with ground truth", spec)
+            sets.append(load_cluster_file(spec))
+            continue
+        from ..io.readers import open_inputs
+
+        for ds in open_inputs([spec]):
+            it = range(len(ds))
+            if progress:
+                from tqdm import tqdm
+                it = tqdm(it, desc=os.path.basename(spec.rstrip("/")) or spec, unit="scan",
+                          file=sys.stderr, leave=False)
+            n_before = len(sets)
+            for i in it:
+                scan = ds[i]
+                cs = clusters_from_scan(scan, margin, min_points, background, pipeline_cfg, max_background, rng)
+                cs.groups = np.array([f"{spec}:{scan.frame}"] * len(cs), dtype=object)
+                sets.append(cs)
+            if sum(len(s) for s in sets[n_before:]) == 0:
+                raise InputError("no labelled objects found (needs label_2/ or per-point labels)", spec)
+    return ClusterSet.concat(sets)

@@ -230,8 +230,9 @@ def train_model(train: ClusterSet, val: ClusterSet | None = None, model_cfg=None
         else:
             bad += 1
         if bar is not None:
+            bar.set_postfix(loss=f"{tot / max(nb, 1):.3f}", val_loss=f"{vloss:.3f}", val_acc=f"{vacc:.3f}",
+                            refresh=False)
             bar.update(1)
-            bar.set_postfix(loss=f"{tot / max(nb, 1):.3f}", val_loss=f"{vloss:.3f}", val_acc=f"{vacc:.3f}")
         if log is not None:
             log(f"epoch {epoch + 1}: train_loss {tot / max(nb, 1):.4f} val_loss {vloss:.4f} val_acc {vacc:.4f}")
         if bad >= cfg.patience:

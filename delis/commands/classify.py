@@ -1,0 +1,121 @@
+"""``delis classify``: name the clusters of segment files, or of a pre-cut cluster file."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+
+from ._common import Batch, warn
+
+
+def _is_cluster_file(path: str) -> bool:
+    """A ``.h5``, or an npz with ``points`` (K, M, 3) and no per-point ``labels``."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext in (".h5", ".hdf5"):
+        return True
+    if ext != ".npz" or not os.path.isfile(path):
+        return False
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            keys = {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
+    except (OSError, zipfile.BadZipFile):
+        return False
+    from ..model.data import is_cluster_file
+
+    return is_cluster_file(keys)
+
+
+@click.command("classify")
+@click.argument("inputs", nargs=-1, required=True, metavar="SEGMENTS...")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Directory for <frame>.npz (segments + class_names, class_ids, scores, class_scores) and, "
+                   "where the scan had a calib, <frame>.txt in the KITTI label format (score in column 16).")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="Model checkpoint (default: the bundled delis/model/weights/delis_pointnet.pt).")
+@click.option("--report", is_flag=True,
+              help="Cluster files with labels: print accuracy, per-class accuracy and the confusion matrix "
+                   "(instead of the JSON Lines, unless --jsonl).")
+@click.option("--jsonl/--no-jsonl", default=None, help="JSON Lines on stdout, one object per cluster "
+                                                       "[default: on, off with --report].")
+@click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
+@click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
+@click.option("--overwrite", is_flag=True, help="Replace outputs that already exist.")
+@click.option("--skip-existing", is_flag=True, help="Skip inputs whose output already exists.")
+@click.option("--keep-going", is_flag=True, help="On a bad input, report it and go on; exit 1 at the end.")
+def command(inputs, out, model_path, report, jsonl, threads, seed, overwrite, skip_existing, keep_going):
+    """Classify clusters as Car, Pedestrian, Cyclist or Misc with the PointNet model.
+
+    SEGMENTS are the <frame>.npz files of `delis segment --out`. A pre-cut cluster file
+    (an .npz with `points` (K, M, 3) metres and optional `label`, `class_names`, or the DELIS
+    thesis's .h5 with `data`, `label`) is classified cluster by cluster instead; with labels in
+    it, --report prints the figures.
+
+    \b
+    Examples:
+      delis classify segs/*.npz --out preds/
+      delis classify clusters.npz > classes.jsonl
+      delis classify val.npz --report
+    """
+    import numpy as np
+
+    from ..io.writers import cluster_records, read_segments, write_jsonl
+    from ..model.classify import (Classifier, classification_figures, classify_segments,
+                                  cluster_file_records, format_report, write_classified)
+    from ..model.data import CLASSES, load_cluster_file
+
+    if jsonl is None:
+        jsonl = not report
+    clf = Classifier(model_path, threads=threads)
+    cluster_files = [p for p in inputs if _is_cluster_file(p)]
+    segment_files = [p for p in inputs if p not in cluster_files]
+    if segment_files and out is None and not jsonl:
+        raise click.UsageError("segment files need --out (or --jsonl)")
+    if report and not cluster_files:
+        warn("--report applies to cluster files only; none given")
+
+    # pre-cut cluster files
+    for path in cluster_files:
+        cs = load_cluster_file(path)
+        probs = clf.predict_clusters(cs.points, seed=seed)
+        if jsonl:
+            write_jsonl(cluster_file_records(cs, probs, clf.classes, path), sys.stdout)
+            sys.stdout.flush()
+        if report:
+            if not cs.has_labels:
+                warn(f"{path}: no labels, no report")
+                continue
+            pred = np.array([CLASSES.index(clf.classes[i]) for i in probs.argmax(1)], dtype=np.int64)
+            fig = classification_figures(cs.labels, pred)
+            click.echo(f"{path}: {len(cs)} clusters, model {clf.path}")
+            click.echo(format_report(fig))
+            per = ", ".join(f"{c} {100 * a:.1f}%" for c, a in fig["per_class"].items() if a is not None)
+            click.echo(f"Per-class accuracy: {per}")
+
+    if not segment_files:
+        return
+    batch = Batch(overwrite, skip_existing, keep_going)
+
+    def stem(p):
+        return os.path.splitext(os.path.basename(p))[0]
+
+    def outputs(p):
+        # the .txt is only written when the file has a calib; the npz decides existence
+        return [os.path.join(out, stem(p) + ".npz")] if out else []
+
+    def work(p):
+        segs = read_segments(p)
+        if os.path.abspath(p) in [os.path.abspath(o) for o in outputs(p)]:
+            raise click.UsageError(f"{p}: --out would overwrite the input; choose another directory")
+        classify_segments(segs, clf)
+        if out:
+            write_classified(segs, out, overwrite=overwrite)
+        if jsonl:
+            write_jsonl(cluster_records(segs), sys.stdout)
+            sys.stdout.flush()
+
+    batch.run(segment_files, str, outputs, work, total=len(segment_files))
+    batch.finish("files")

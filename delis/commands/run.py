@@ -1,0 +1,65 @@
+"""``delis run``: segment and classify in one pass."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+
+from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, segment_options
+
+
+@click.command("run")
+@click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Directory for <frame>.npz (clusters + classes) and, where the scan has a calib, "
+                   "<frame>.txt in the KITTI label format (score in column 16). Without it only the "
+                   "JSON Lines are written.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="Model checkpoint (default: the bundled delis/model/weights/delis_pointnet.pt).")
+@click.option("--jsonl/--no-jsonl", default=True, show_default=True,
+              help="One JSON object per cluster (with class and score) on stdout.")
+@click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
+@segment_options
+@batch_options
+def command(inputs, out, model_path, jsonl, threads, overwrite, skip_existing, keep_going, **opts):
+    """Find and name the objects in scans: segment, then classify every cluster.
+
+    INPUT is a .bin, a glob, a directory of scans, a KITTI object root (velodyne/ calib/
+    label_2/), a KITTI raw drive or an odometry/SemanticKITTI sequence. The segment options
+    are those of `delis segment`.
+
+    \b
+    Examples:
+      delis run kitti/object/training --out preds/
+      delis eval --gt kitti/object/training --pred preds/
+      delis run scan.bin --no-jsonl --out preds/ --method hdbscan
+    """
+    from ..io.writers import cluster_records, write_jsonl
+    from ..model.classify import Classifier, classify_segments, write_classified
+    from ..pipeline import segment_scan
+
+    if out is None and not jsonl:
+        raise click.UsageError("nothing to write: give --out or leave --jsonl on")
+    cfg = pipeline_config(**opts)
+    clf = Classifier(model_path, threads=threads)
+    items = scan_items(inputs)
+    batch = Batch(overwrite, skip_existing, keep_going)
+
+    def outputs(item):
+        ds, i = item
+        return [os.path.join(out, f"{ds.frames[i]}.npz")] if out else []
+
+    def work(item):
+        ds, i = item
+        segs = segment_scan(ds[i], cfg)
+        classify_segments(segs, clf)
+        if out:
+            write_classified(segs, out, overwrite=overwrite)
+        if jsonl:
+            write_jsonl(cluster_records(segs), sys.stdout)
+            sys.stdout.flush()
+
+    batch.run(items, item_name, outputs, work, total=len(items))
+    batch.finish()
