@@ -44,7 +44,7 @@ class GroundConfig:
     max_range: float = 80.0
     n_lowest: int = 10
     seed_band: float = 0.2
-    distance: float = 0.2
+    distance: float = 0.15
     max_slope_deg: float = 12.0
     max_step: float = 0.35
 

@@ -206,9 +206,10 @@ def objects_to_velo_boxes(objects: list[KittiObject], calib: Calib) -> np.ndarra
     loc = np.array([o.location for o in objects], dtype=np.float64)
     h, w, l = np.array([o.dimensions for o in objects], dtype=np.float64).T
     ry = np.array([o.rotation_y for o in objects], dtype=np.float64)
-    centre_cam = loc.copy()
-    centre_cam[:, 1] -= h / 2  # camera y points down: the centre is h/2 above the bottom
-    centre = calib.cam_to_velo(centre_cam)
+    # the bottom centre goes across, and the box centre is h/2 above it along Velodyne z
+    # (the inverse of velo_box_to_object, exactly)
+    centre = calib.cam_to_velo(loc)
+    centre[:, 2] += h / 2
     # heading: rotation_y = 0 points along camera +x; map the heading vector itself
     head_cam = np.stack([np.cos(ry), np.zeros_like(ry), -np.sin(ry)], axis=1)
     R = np.linalg.inv(calib.velo_to_rect)[:3, :3]

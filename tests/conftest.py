@@ -1,0 +1,64 @@
+"""Shared fixtures: paths to the real KITTI data beside the repo, and small synthetic scans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+KITTI = SHARED / "kitti"
+OBJECT_ROOT = KITTI / "object" / "training"
+SEQUENCE = KITTI / "semantic" / "sequences" / "00"
+
+
+def need(path: Path) -> Path:
+    """Skip the test, saying why, when the shared real data is not beside the repo."""
+    if not path.exists():
+        pytest.skip(f"real KITTI data not found at {path} (the shared/ folder beside the repo)")
+    return path
+
+
+@pytest.fixture
+def object_root() -> Path:
+    return need(OBJECT_ROOT)
+
+
+@pytest.fixture
+def sequence() -> Path:
+    return need(SEQUENCE)
+
+
+def synthetic_scan(seed: int = 0) -> np.ndarray:
+    """(N, 4) float32: a flat road at z = -1.73 and three separated boxes of points on it."""
+    rng = np.random.default_rng(seed)
+    road = np.c_[rng.uniform(-30, 30, (20000, 2)), np.full(20000, -1.73) + rng.normal(0, 0.01, 20000)]
+    objs = []
+    for cx, cy, l, w, h in [(8, 3, 4.0, 1.8, 1.5), (12, -4, 0.6, 0.6, 1.7), (-10, 6, 4.5, 1.9, 1.6)]:
+        n = 1500
+        p = rng.uniform(-0.5, 0.5, (n, 3)) * [l, w, h] + [cx, cy, -1.73 + h / 2 + 0.05]
+        objs.append(p)
+    pts = np.concatenate([road] + objs)
+    refl = rng.uniform(0, 1, len(pts))
+    return np.c_[pts, refl].astype(np.float32)
+
+
+def write_object_root(root: Path, scans: dict[str, np.ndarray], calib_text: str | None = None,
+                      labels: dict[str, str] | None = None) -> Path:
+    (root / "velodyne").mkdir(parents=True, exist_ok=True)
+    for frame, pts in scans.items():
+        pts.astype(np.float32).tofile(root / "velodyne" / f"{frame}.bin")
+        if calib_text is not None:
+            (root / "calib").mkdir(exist_ok=True)
+            (root / "calib" / f"{frame}.txt").write_text(calib_text)
+        if labels and frame in labels:
+            (root / "label_2").mkdir(exist_ok=True)
+            (root / "label_2" / f"{frame}.txt").write_text(labels[frame])
+    return root
+
+
+CALIB_TEXT = """P2: 7.070493e+02 0.0 6.040814e+02 4.575831e+01 0.0 7.070493e+02 1.805066e+02 -3.454157e-01 0.0 0.0 1.0 4.981016e-03
+R0_rect: 9.999128e-01 1.009263e-02 -8.511932e-03 -1.012729e-02 9.999406e-01 -4.037671e-03 8.470675e-03 4.123522e-03 9.999556e-01
+Tr_velo_to_cam: 6.927964e-03 -9.999722e-01 -2.757829e-03 -2.457729e-02 -1.162982e-03 2.749836e-03 -9.999955e-01 -6.127237e-02 9.999753e-01 6.931141e-03 -1.143899e-03 -3.321029e-01
+"""
