@@ -137,7 +137,7 @@ def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastRe
     sel = np.flatnonzero(keep)
     rr = r[sel] + sensor.range_noise * noise[sel]
     xyz = D[sel] * rr[:, None]
-    refl = rho[sel] * (0.55 + 0.45 * cosc[sel]) * np.exp(sensor.reflectance_noise * rnoise[sel])
+    refl = rho[sel] * (0.8 + 0.2 * cosc[sel]) * np.exp(sensor.reflectance_noise * rnoise[sel])
     refl = np.clip(np.round(refl, 2), 0.0, 1.0)
     points = np.column_stack([xyz, refl]).astype(np.float32)
     obj = obj_best[sel]
