@@ -1,0 +1,166 @@
+"""``delis eval``: predictions against KITTI ground truth.
+
+Sections, each run when the prediction folder holds what it needs:
+segmentation (``<frame>.npz`` from ``delis segment``), classification (npz with ``class_ids``
+from ``delis classify``), detection AP (``<frame>.txt`` KITTI result files).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import click
+
+
+def _jsonable(o):
+    """json.dumps default: numpy scalars and arrays to Python."""
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _has_class_ids(npz_paths) -> bool:
+    import numpy as np
+
+    for p in npz_paths:
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if "class_ids" in z.files:
+                    return True
+        except (OSError, ValueError):
+            continue
+    return False
+
+
+@click.command("eval")
+@click.option("--gt", "gt", required=True, type=click.Path(exists=True, file_okay=False),
+              help="KITTI object root: label_2/ (and velodyne/, calib/ for segments and pictures).")
+@click.option("--pred", "pred", required=True, type=click.Path(exists=True, file_okay=False),
+              help="Folder of predictions: <frame>.txt KITTI results and/or <frame>.npz segment/classify outputs.")
+@click.option("--json", "as_json", is_flag=True, help="Print every figure as one JSON object instead of tables.")
+@click.option("--plots", "plots", type=click.Path(file_okay=False), default=None,
+              help="Write precision-recall curves and a bird's-eye picture per frame (PNG) here.")
+@click.option("--plot-frames", type=int, default=0, show_default=True,
+              help="With --plots: at most this many bird's-eye pictures (0 = every frame).")
+@click.option("--iou-set", type=click.Choice(["standard", "loose"]), default="standard", show_default=True,
+              help="IoU thresholds of the AP table: standard 0.7/0.5/0.5 (Car/Ped/Cyc), or loose with "
+                   "0.5/0.25/0.25 in BEV and 3D. --json always holds both.")
+def command(gt, pred, as_json, plots, plot_frames, iou_set):
+    """Evaluate predictions against KITTI ground truth.
+
+    Detection AP follows the official KITTI devkit (2D, AOS, BEV, 3D; AP|R11 and AP|R40;
+    easy/moderate/hard), computed on the CPU. Classification accuracy matches clusters to
+    objects by point IoU (BEV box IoU without per-point labels), with a confusion matrix and
+    distance bands. Segmentation recall is given per class and distance band.
+
+    \b
+    Examples:
+      delis eval --gt kitti/object/training --pred preds/
+      delis eval --gt kitti/object/training --pred preds/ --json > report.json
+      delis eval --gt kitti/object/training --pred preds/ --plots plots/ --iou-set loose
+    """
+    from ..errors import InputError
+
+    pred_dir = Path(pred)
+    txts = sorted(pred_dir.glob("*.txt"))
+    npzs = sorted(pred_dir.glob("*.npz"))
+    if not txts and not npzs:
+        raise InputError("no predictions: expected <frame>.txt KITTI results or <frame>.npz segment outputs",
+                         pred_dir)
+    report: dict = {}
+    texts: list[str] = []
+
+    if npzs:
+        from ..evaluate.segmentation import evaluate_segmentation, format_segmentation
+
+        seg = evaluate_segmentation([gt], str(pred_dir))
+        report["segmentation"] = seg
+        texts.append(format_segmentation(seg))
+        if _has_class_ids(npzs):
+            from ..evaluate.classification import (classification_json, evaluate_classification,
+                                                   format_classification)
+
+            cls_rep = evaluate_classification([gt], pred_dir)
+            report["classification"] = classification_json(cls_rep)
+            texts.append(format_classification(cls_rep))
+
+    det = None
+    if txts:
+        from ..evaluate.kitti_ap import ap_json, ap_table, evaluate_folders
+
+        det = evaluate_folders(gt, pred_dir)
+        report.update(ap_json(det))
+        texts.append(f"Detection: {det['frames']} frames\n" + ap_table(det, iou_set))
+
+    if plots:
+        _write_plots(Path(plots), gt, pred_dir, det, iou_set, txts, npzs, plot_frames)
+
+    if as_json:
+        sys.stdout.write(json.dumps(report, default=_jsonable, indent=1) + "\n")
+    else:
+        sys.stdout.write("\n\n".join(texts) + "\n")
+
+
+def _write_plots(out: Path, gt, pred_dir: Path, det, iou_set, txts, npzs, plot_frames: int) -> None:
+    """PR curves (when there are KITTI results) and one bird's-eye PNG per predicted frame."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from ..evaluate.plots import plot_bev_frame, plot_pr_curves
+
+    out.mkdir(parents=True, exist_ok=True)
+    if det is not None:
+        for s in ("standard", "loose"):
+            plot_pr_curves(det, out, s)
+    frames = sorted({p.stem for p in txts} | {p.stem for p in npzs})
+    if plot_frames > 0:
+        frames = frames[:plot_frames]
+    root = Path(gt)
+    if not (root / "velodyne").is_dir():
+        click.echo(f"delis eval: no {root / 'velodyne'}; bird's-eye pictures skipped", err=True)
+        return
+    from ..geometry import points_in_boxes
+    from ..io.kitti import objects_to_velo_boxes, read_label
+    from ..io.readers import KittiObjectRoot
+    from ..io.writers import read_segments
+
+    ds = KittiObjectRoot(str(root))
+    index = {f: i for i, f in enumerate(ds.frames)}
+    for frame in tqdm(frames, desc="bird's-eye pictures", unit="frame", file=sys.stderr,
+                      disable=len(frames) < 5):
+        if frame not in index:
+            continue
+        scan = ds[index[frame]]
+        gt_boxes = scan.gt_boxes if scan.gt_boxes is not None else np.zeros((0, 7))
+        gt_types = list(scan.gt_types or [])
+        npz = pred_dir / f"{frame}.npz"
+        txt = pred_dir / f"{frame}.txt"
+        point_classes = None
+        if npz.exists():
+            segs = read_segments(npz)
+            boxes = np.asarray(segs.boxes, dtype=np.float64)
+            if segs.class_ids is not None:
+                names = [str(n) for n in segs.class_names]
+                classes = [names[int(c)] for c in segs.class_ids]
+            else:
+                classes = ["cluster"] * len(boxes)
+            if len(segs.labels) == len(scan.points):
+                point_classes = [None if l < 0 else classes[l] for l in segs.labels]
+        elif txt.exists() and scan.calib is not None:
+            objs = [o for o in read_label(txt) if o.type != "DontCare"]
+            boxes = objects_to_velo_boxes(objs, scan.calib)
+            classes = [o.type for o in objs]
+            inside = points_in_boxes(scan.points, boxes) if len(boxes) else np.zeros((0, len(scan.points)), bool)
+            point_classes = [None] * len(scan.points)
+            for k in range(len(boxes)):
+                for j in np.flatnonzero(inside[k]):
+                    point_classes[j] = classes[k]
+        else:
+            continue
+        plot_bev_frame(out / f"bev_{frame}.png", scan.points, gt_boxes, gt_types, boxes, classes,
+                       point_classes, title=f"frame {frame}: ground truth (black) vs predictions (dashed)")
