@@ -199,7 +199,7 @@ def clusters_from_scan(scan, margin: float = 0.2, min_points: int = 10, backgrou
 
     Objects: the points inside each GT box (``scan.gt_boxes`` (M, 7), ``scan.gt_types``), mapped
     by :data:`KITTI_TYPE_TO_CLASS` (DontCare dropped); objects with fewer than ``min_points``
-    points are dropped. SemanticKITTI instances are added when the scan has them.
+    points are dropped. Without boxes, SemanticKITTI instances are used when the scan has them.
     Background (``background=True``): clusters from :func:`delis.pipeline.segment_scan` with
     ``pipeline_cfg`` of which at most 10% of the points fall in a GT box (grown by 0.5 m),
     labelled Misc; at most ``max_background`` per scan, drawn at random.
@@ -210,6 +210,7 @@ def clusters_from_scan(scan, margin: float = 0.2, min_points: int = 10, backgrou
     sets = []
     boxes = getattr(scan, "gt_boxes", None)
     types = getattr(scan, "gt_types", None)
+    gt_all = np.zeros((0, 7)) if boxes is None else np.asarray(boxes)
     if boxes is not None and types is not None and len(boxes):
         keep = [i for i, t in enumerate(types) if KITTI_TYPE_TO_CLASS.get(t) is not None]
         boxes = np.asarray(boxes)[keep]
@@ -217,12 +218,11 @@ def clusters_from_scan(scan, margin: float = 0.2, min_points: int = 10, backgrou
         labels = [CLASSES.index(KITTI_TYPE_TO_CLASS[types[i]]) for i in keep]
         ok = [j for j, o in enumerate(objs) if len(o) >= min_points]
         sets.append(_make_set([objs[j] for j in ok], [labels[j] for j in ok], group, "gt"))
-    else:
-        boxes = np.zeros((0, 7))
-    if getattr(scan, "semantic", None) is not None and getattr(scan, "instance", None) is not None:
+    elif getattr(scan, "semantic", None) is not None and getattr(scan, "instance", None) is not None:
+        # per-point instances only where there are no boxes (a simulated folder has both)
         sets.append(clusters_from_semantic(pts, scan.semantic, scan.instance, min_points, group))
     if background:
-        sets.append(background_clusters(scan, boxes, pipeline_cfg, min_points, max_background, rng, group))
+        sets.append(background_clusters(scan, gt_all, pipeline_cfg, min_points, max_background, rng, group))
     return ClusterSet.concat(sets)
 
 

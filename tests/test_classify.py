@@ -1,0 +1,147 @@
+"""delis classify / delis run: cluster files (JSON Lines, --report), segment files, the bundled model."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+torch = pytest.importorskip("torch")
+
+from conftest import CALIB_TEXT, SHARED, synthetic_scan, write_object_root  # noqa: E402
+from delis.cli import cli  # noqa: E402
+from delis.model.checkpoint import BUNDLED_MODEL, save_checkpoint  # noqa: E402
+from delis.model.data import CLASSES, THESIS_CLASSES  # noqa: E402
+from delis.model.pointnet import PointNet, PointNetConfig  # noqa: E402
+
+VAL = SHARED / "delis_clusters" / "val.npz"
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """An untrained tiny model with settled batch-norm statistics: the outputs are arbitrary
+    but deterministic, which is all the plumbing tests need."""
+    torch.manual_seed(0)
+    m = PointNet(PointNetConfig(width=0.125))
+    m.train()
+    with torch.no_grad():
+        for _ in range(3):
+            m(torch.randn(16, 128, 3) * 0.5, torch.rand(16, 4) * 4)
+    path = tmp_path_factory.mktemp("model") / "tiny.pt"
+    save_checkpoint(path, m.eval(), CLASSES, 128)
+    return str(path)
+
+
+def _clusters(path, labels: bool):
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(12, 64, 3)).astype(np.float32) * rng.uniform(0.2, 2, (12, 1, 3))
+    arrays = {"points": pts + np.array([10, 0, 0], np.float32)}
+    if labels:
+        arrays["label"] = np.arange(12) % 4  # thesis order: Cyclist, Car, Pedestrian, Misc
+        arrays["class_names"] = np.array(THESIS_CLASSES)
+    np.savez(path, **arrays)
+    return path
+
+
+def _jsonl(text):
+    return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+
+
+def test_classify_a_cluster_file_without_labels(tmp_path, tiny_model):
+    f = _clusters(tmp_path / "c.npz", labels=False)
+    r = CliRunner().invoke(cli, ["classify", str(f), "--model", tiny_model])
+    assert r.exit_code == 0, r.output
+    recs = _jsonl(r.stdout)
+    assert [x["cluster"] for x in recs] == list(range(12))
+    for x in recs:
+        assert x["class"] in CLASSES and "label" not in x
+        assert set(x["scores"]) == set(CLASSES)
+        assert x["score"] == max(x["scores"].values())
+        assert abs(sum(x["scores"].values()) - 1) < 1e-3
+    # same seed, same answer
+    r2 = CliRunner().invoke(cli, ["classify", str(f), "--model", tiny_model])
+    assert r2.stdout == r.stdout
+    r3 = CliRunner().invoke(cli, ["classify", str(f), "--model", tiny_model, "--report"])
+    assert r3.exit_code == 0 and "no labels" in r3.output
+
+
+def test_classify_report_matches_the_json_lines(tmp_path, tiny_model):
+    f = _clusters(tmp_path / "c.npz", labels=True)
+    recs = _jsonl(CliRunner().invoke(cli, ["classify", str(f), "--model", tiny_model]).stdout)
+    assert [x["label"] for x in recs] == [THESIS_CLASSES[i % 4] for i in range(12)]  # mapped by name
+    r = CliRunner().invoke(cli, ["classify", str(f), "--model", tiny_model, "--report"])
+    assert r.exit_code == 0, r.output
+    assert not _jsonl(r.stdout)  # the report replaces the JSON Lines
+    n_right = sum(x["class"] == x["label"] for x in recs)
+    assert f"Accuracy: {100 * n_right / 12:.1f}% ({n_right}/12 clusters)" in r.stdout
+    for c in CLASSES:  # each confusion row: counts of predictions for that true class
+        row = re.search(rf"^{c}\s+(\d+)\s+(\d+)\s+(\d+)\s+(\d+)\s+(\d+)", r.stdout, re.M)
+        assert row, r.stdout
+        want = [sum(1 for x in recs if x["label"] == c and x["class"] == p) for p in CLASSES]
+        assert [int(v) for v in row.groups()[:4]] == want and int(row.group(5)) == 3
+
+
+def test_classify_segments_and_run_write_npz_and_kitti_labels(tmp_path, tiny_model):
+    root = write_object_root(tmp_path / "obj", {"000007": synthetic_scan(0)}, CALIB_TEXT)
+    runner = CliRunner()
+    r = runner.invoke(cli, ["segment", str(root), "--out", str(tmp_path / "segs"), "--no-jsonl"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["classify", str(tmp_path / "segs" / "000007.npz"), "--out", str(tmp_path / "pred"),
+                            "--model", tiny_model])
+    assert r.exit_code == 0, r.output
+    recs = _jsonl(r.stdout)
+    z = np.load(tmp_path / "pred" / "000007.npz")
+    K = len(z["n_points"])
+    assert K >= 3 and len(recs) == K
+    assert z["class_scores"].shape == (K, 4) and list(z["class_names"]) == list(CLASSES)
+    assert np.array_equal(z["class_ids"], z["class_scores"].argmax(1))
+    assert np.allclose(z["scores"], z["class_scores"].max(1))
+    assert [x["class"] for x in recs] == [CLASSES[i] for i in z["class_ids"]]
+    lines = (tmp_path / "pred" / "000007.txt").read_text().splitlines()
+    # two of the three boxes are in front of the camera (x > 0); the one behind is dropped
+    assert 1 <= len(lines) < K
+    for line in lines:
+        f = line.split()
+        assert len(f) == 16 and f[0] in CLASSES
+        x1, y1, x2, y2 = map(float, f[4:8])
+        assert x2 > x1 and y2 > y1
+    # refuses to overwrite, then does with --overwrite
+    args = ["classify", str(tmp_path / "segs" / "000007.npz"), "--out", str(tmp_path / "pred"), "--model", tiny_model]
+    r = runner.invoke(cli, args)
+    assert r.exit_code != 0
+    assert runner.invoke(cli, args + ["--overwrite"]).exit_code == 0
+    # delis run: the same clusters and classes in one pass
+    r = runner.invoke(cli, ["run", str(root), "--out", str(tmp_path / "run"), "--model", tiny_model])
+    assert r.exit_code == 0, r.output
+    z2 = np.load(tmp_path / "run" / "000007.npz")
+    assert np.array_equal(z2["class_ids"], z["class_ids"]) and np.allclose(z2["scores"], z["scores"], atol=1e-5)
+    assert (tmp_path / "run" / "000007.txt").read_text() == (tmp_path / "pred" / "000007.txt").read_text()
+
+
+def test_a_bad_model_file_is_a_clear_error(tmp_path):
+    f = _clusters(tmp_path / "c.npz", labels=False)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a model")
+    r = CliRunner().invoke(cli, ["classify", str(f), "--model", str(bad)])
+    assert r.exit_code != 0 and str(bad) in str(r.exception)
+
+
+def test_the_bundled_model_is_small_and_classifies_the_thesis_val_set():
+    from delis.model.classify import Classifier, classification_figures
+    from delis.model.data import load_cluster_file
+
+    assert BUNDLED_MODEL.exists(), "the bundled model is missing"
+    assert BUNDLED_MODEL.stat().st_size < 5 * 2 ** 20
+    clf = Classifier(threads=1)
+    assert clf.classes == CLASSES and clf.n_points == 128
+    if not VAL.exists():
+        pytest.skip(f"thesis validation set not found at {VAL} (the shared/ folder beside the repo)")
+    cs = load_cluster_file(VAL)
+    probs = clf.predict_clusters(cs.points, seed=0)
+    fig = classification_figures(cs.labels, probs.argmax(1))
+    # the thesis reported 94.7%; the shape-feature gradient boosting baseline gets 97.1%
+    assert fig["accuracy"] >= 0.96, fig
+    assert min(fig["per_class"].values()) >= 0.9, fig
