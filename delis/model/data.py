@@ -93,6 +93,25 @@ class ClusterSet:
         return ClusterSet([p for s in sets for p in s.points], np.concatenate([s.labels for s in sets]),
                           np.concatenate([s.groups for s in sets]), np.concatenate([s.kinds for s in sets]))
 
+    def save(self, path) -> None:
+        """Write the set to an npz (points concatenated, with offsets); atomic."""
+        from ..io.writers import atomic_write
+
+        pts = np.concatenate(self.points) if len(self) else np.zeros((0, 3), np.float32)
+        off = np.r_[0, np.cumsum([len(p) for p in self.points])].astype(np.int64)
+        atomic_write(path, lambda f: np.savez(f, points=pts.astype(np.float32), offsets=off, labels=self.labels,
+                                              groups=self.groups.astype(str), kinds=self.kinds.astype(str)),
+                     overwrite=True)
+
+    @staticmethod
+    def load(path) -> "ClusterSet":
+        """Read a set written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as d:
+            off = d["offsets"]
+            pts = d["points"]
+            return ClusterSet([pts[a:b] for a, b in zip(off[:-1], off[1:])], d["labels"].astype(np.int64),
+                              d["groups"].astype(object), d["kinds"].astype(object))
+
     def class_counts(self) -> dict[str, int]:
         return {c: int((self.labels == i).sum()) for i, c in enumerate(CLASSES)}
 
@@ -262,7 +281,7 @@ def background_clusters(scan, gt_boxes: np.ndarray, pipeline_cfg=None, min_point
     if sem is not None:  # thing points from SemanticKITTI are objects, not background
         in_gt |= np.isin(np.asarray(sem).astype(np.int64), list(SEMANTIC_TO_CLASS))
     objs = []
-    for cid in np.asarray(seg.cluster_ids):
+    for cid in range(len(seg)):
         m = labels == cid
         if m.sum() < min_points or in_gt[m].mean() > 0.1:
             continue

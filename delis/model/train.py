@@ -34,18 +34,20 @@ class AugmentConfig:
     scale: (low, high) of a uniform isotropic scale factor.
     jitter: std of Gaussian jitter per coordinate (m), clipped at 3 std.
     dropout_max: drop a uniform fraction in [0, dropout_max] of the points.
-    clip_prob: chance of a random clipping plane that keeps 50-90% of the points.
-    crop_prob: chance of a displaced crop (points within 60-100% of the radius of a centre
+    clip_prob: chance of a random clipping plane that keeps 60-95% of the points.
+    crop_prob: chance of a displaced crop (points within 70-100% of the radius of a centre
         displaced by up to 30% of the radius).
+    Size-changing operations are kept mild: the extent features separate Car from the
+    large vehicles in Misc, and heavy cuts or scaling blur that boundary.
     min_points: an operation that would leave fewer points is skipped.
     """
 
     rotate: bool = True
-    scale: tuple[float, float] = (0.9, 1.1)
+    scale: tuple[float, float] = (0.95, 1.05)
     jitter: float = 0.01
     dropout_max: float = 0.3
-    clip_prob: float = 0.3
-    crop_prob: float = 0.2
+    clip_prob: float = 0.2
+    crop_prob: float = 0.1
     min_points: int = 10
 
 
@@ -87,7 +89,7 @@ def augment_structure(p: np.ndarray, cfg: AugmentConfig, rng: np.random.Generato
         a = rng.uniform(0, 2 * np.pi)
         d = np.array([np.cos(a), np.sin(a), rng.uniform(-0.3, 0.3)])
         s = p @ d
-        cut = np.quantile(s, rng.uniform(0.5, 0.9))
+        cut = np.quantile(s, rng.uniform(0.6, 0.95))
         keep = s <= cut
         if keep.sum() >= lo:
             p = p[keep]
@@ -97,7 +99,7 @@ def augment_structure(p: np.ndarray, cfg: AugmentConfig, rng: np.random.Generato
         off = rng.normal(size=3)
         off[2] *= 0.3
         off *= rng.uniform(0, 0.3) * r / max(np.linalg.norm(off), 1e-9)
-        keep = np.sqrt(((p - c - off) ** 2).sum(1)) <= rng.uniform(0.6, 1.0) * r
+        keep = np.sqrt(((p - c - off) ** 2).sum(1)) <= rng.uniform(0.7, 1.0) * r
         if keep.sum() >= lo:
             p = p[keep]
     return p

@@ -1,0 +1,147 @@
+"""Train the bundled classifier delis/model/weights/delis_pointnet.pt.
+
+Data (all named in the checkpoint's meta and printed at the end):
+  * the DELIS thesis training set   ../shared/delis_clusters/train.npz (2,048 real KITTI clusters);
+  * real KITTI ground-truth objects ../shared/kitti/object/training (the 6 labelled frames),
+    plus their background segments (segments that match no GT box) as Misc;
+  * simulated scenes: `delis simulate` frames (SIM_SCENES scenes, seed SIM_SEED), generated into
+    --sim-dir when it is missing, their GT objects and background segments.
+Model selection: early stopping on the thesis validation set ../shared/delis_clusters/val.npz.
+
+    python scripts/train_bundled.py                 # writes delis/model/weights/delis_pointnet.pt
+    python scripts/train_bundled.py --out /tmp/m.pt --no-kitti --epochs 10
+
+The collected clusters are cached in --cache (an npz per source) so reruns and
+scripts/ablation.py skip the segmentation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+THESIS = SHARED / "delis_clusters"
+KITTI = SHARED / "kitti" / "object" / "training"
+SIM_SCENES, SIM_SEED = 40, 100
+
+
+def log(msg: str) -> None:
+    print(f"[train_bundled] {msg}", file=sys.stderr, flush=True)
+
+
+def ensure_sim(sim_dir: Path, scenes: int = SIM_SCENES, seed: int = SIM_SEED) -> Path:
+    """The simulated KITTI folder, generated (deterministically) if it is not there."""
+    velo = sim_dir / "velodyne"
+    if velo.is_dir() and len(list(velo.glob("*.bin"))) >= scenes:
+        return sim_dir
+    from delis.simulate.writer import simulate
+
+    log(f"simulating {scenes} scenes (seed {seed}) into {sim_dir}")
+    simulate(str(sim_dir), scenes, seed, overwrite=True, progress=True)
+    return sim_dir
+
+
+def source_sets(cache: Path, sim_dir: Path | None, kitti: bool = True, background: bool = True) -> dict:
+    """name -> ClusterSet for every training source, cached as npz in ``cache``."""
+    from delis.model.data import ClusterSet, load_cluster_file, load_data
+
+    cache.mkdir(parents=True, exist_ok=True)
+    out = {"thesis_train": load_cluster_file(THESIS / "train.npz")}
+    specs = []
+    if kitti and KITTI.exists():
+        specs.append(("kitti", KITTI))
+    if sim_dir is not None:
+        specs.append(("sim", sim_dir))
+    for name, root in specs:
+        f = cache / f"{name}{'_bg' if background else ''}.npz"
+        if f.exists():
+            out[name] = ClusterSet.load(f)
+        else:
+            t = time.time()
+            out[name] = load_data([str(root)], background=background, seed=0)
+            out[name].save(f)
+            log(f"{name}: {len(out[name])} objects from {root} in {time.time() - t:.0f} s")
+    return out
+
+
+def describe(sets: dict) -> dict:
+    from delis.model.data import CLASSES
+
+    d = {}
+    for name, s in sets.items():
+        kinds = {k: int((s.kinds == k).sum()) for k in sorted(set(s.kinds))}
+        d[name] = {"objects": len(s), "classes": s.class_counts(), "kinds": kinds,
+                   "frames": sorted({g.rsplit(":", 1)[-1] for g in s.groups}) if name != "thesis_train" else None}
+    d["classes"] = list(CLASSES)
+    return d
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(REPO / "delis" / "model" / "weights" / "delis_pointnet.pt"))
+    ap.add_argument("--sim-dir", default="/tmp/delis_bundled_sim", help="simulated KITTI folder (made if missing)")
+    ap.add_argument("--cache", default="/tmp/delis_bundled_cache", help="cache of collected clusters")
+    ap.add_argument("--no-sim", action="store_true")
+    ap.add_argument("--no-kitti", action="store_true")
+    ap.add_argument("--width", type=float, default=0.25)
+    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--patience", type=int, default=12)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from delis.model.checkpoint import save_checkpoint
+    from delis.model.classify import classification_figures
+    from delis.model.data import CLASSES, ClusterSet, load_cluster_file, make_inputs
+    from delis.model.pointnet import PointNetConfig, count_parameters
+    from delis.model.train import TrainConfig, train_model
+
+    if not (THESIS / "train.npz").exists():
+        log(f"missing {THESIS}/train.npz")
+        return 2
+    t0 = time.time()
+    sim = None if args.no_sim else ensure_sim(Path(args.sim_dir))
+    sets = source_sets(Path(args.cache), sim, kitti=not args.no_kitti)
+    train = ClusterSet.concat(list(sets.values()))
+    val = load_cluster_file(THESIS / "val.npz")
+    log(f"training on {len(train)} objects {train.class_counts()}; validating on {len(val)}")
+    mcfg = PointNetConfig(n_classes=len(CLASSES), width=args.width)
+    tcfg = TrainConfig(epochs=args.epochs, patience=args.patience, threads=args.threads, seed=args.seed)
+    t1 = time.time()
+    model, hist = train_model(train, val, mcfg, tcfg, progress=True, log=log)
+    train_s = time.time() - t1
+
+    import torch
+
+    x, e = make_inputs(val.points, 128, np.random.default_rng(0))
+    with torch.no_grad():
+        pred = model(torch.from_numpy(x), torch.from_numpy(e))[0].argmax(1).numpy()
+    fig = classification_figures(val.labels, pred)
+    data = describe(sets)
+    data["sim"] = None if sim is None else {"dir": str(sim), "scenes": SIM_SCENES, "seed": SIM_SEED}
+    data["thesis_train"]["path"] = "shared/delis_clusters/train.npz"
+    if "kitti" in data:
+        data["kitti"]["path"] = "shared/kitti/object/training"
+    meta = {"script": "scripts/train_bundled.py", "data": data, "val": "shared/delis_clusters/val.npz",
+            "val_figures": fig, "best_epoch": hist["best_epoch"], "epochs_run": hist["epochs_run"],
+            "train_seconds": round(train_s, 1), "torch_threads": args.threads,
+            "parameters": count_parameters(model), "train_config": hist["config"]}
+    save_checkpoint(args.out, model, CLASSES, 128, meta=meta)
+    summary = {"out": args.out, "size_bytes": os.path.getsize(args.out), "parameters": count_parameters(model),
+               "val_accuracy": fig["accuracy"], "val_per_class": fig["per_class"], "confusion": fig["confusion"],
+               "best_epoch": hist["best_epoch"] + 1, "epochs_run": hist["epochs_run"],
+               "train_seconds": round(train_s, 1), "total_seconds": round(time.time() - t0, 1), "data": data}
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
