@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .geometry import fit_box
+from .geometry import fit_boxes
 from .sample import SampleConfig, normalize, resample_indices
 
 
@@ -67,45 +67,43 @@ class Segments:
         return out
 
 
-def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, seed: int = 0,
-                   box_method: str = "min_area") -> Segments:
+def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, seed: int = 0) -> Segments:
     """Cluster records from per-point labels.
 
     points: (N, >=3) the scan; labels: (N,) int32 with clusters 0..K-1 and -1 for none.
     Clusters too small to resample (``cfg.min_points``) are dropped and their points set to -1;
-    the rest are renumbered 0..K'-1 in the order of their first label. The same seed gives the
-    same resampled points.
+    the rest are renumbered 0..K'-1, keeping their order. The same seed gives the same
+    resampled points.
     """
     rng = np.random.default_rng(seed)
-    labels = np.asarray(labels, dtype=np.int32).copy()
+    labels = np.asarray(labels, dtype=np.int32)
     k = int(labels.max()) + 1 if len(labels) and labels.max() >= 0 else 0
-    xyz = np.asarray(points[:, :3], dtype=np.float64)
-    order = np.argsort(labels, kind="stable")
-    sl = labels[order]
-    first = np.searchsorted(sl, np.arange(k + 1))
-    P = cfg.n_points
-    cents, counts, boxes, raws = [], [], [], []
-    new_id = np.full(max(k, 1), -1, dtype=np.int32)
-    for c in range(k):
-        idx = order[first[c]:first[c + 1]]
-        pick = resample_indices(len(idx), cfg, rng, xyz[idx])
-        if pick is None:
-            continue
-        pts = xyz[idx]
-        new_id[c] = len(counts)
-        cents.append(pts.mean(0))
-        counts.append(len(idx))
-        boxes.append(fit_box(pts, box_method))
-        raws.append(pts[pick])
     valid = labels >= 0
-    labels[valid] = new_id[labels[valid]]
-    K = len(counts)
-    raw = np.array(raws, dtype=np.float32).reshape(K, P, 3)
+    counts = np.bincount(labels[valid], minlength=k)
+    keep = counts >= max(cfg.min_points, 1)
+    new_id = np.full(max(k, 1), -1, dtype=np.int32)
+    new_id[keep] = np.arange(int(keep.sum()), dtype=np.int32)
+    labels = np.where(valid, new_id[np.maximum(labels, 0)], -1).astype(np.int32)
+    K = int(keep.sum())
+    counts = counts[keep]
+    xyz = np.asarray(points[:, :3], dtype=np.float64)
+    valid = labels >= 0
+    lv = labels[valid]
+    cents = np.stack([np.bincount(lv, weights=xyz[valid, d], minlength=K) for d in range(3)], 1)
+    cents /= np.maximum(counts, 1)[:, None]
+    boxes = fit_boxes(xyz, labels, K)
+    order = np.argsort(labels, kind="stable")
+    first = np.searchsorted(labels[order], np.arange(K + 1))
+    P = cfg.n_points
+    raw = np.empty((K, P, 3), dtype=np.float32)
+    for c in range(K):
+        idx = order[first[c]:first[c + 1]]
+        raw[c] = xyz[idx[resample_indices(len(idx), cfg, rng, xyz[idx])]]
     return Segments(
         labels=labels,
-        centroids=np.array(cents, dtype=np.float32).reshape(K, 3),
-        n_points=np.array(counts, dtype=np.int32),
-        boxes=np.array(boxes, dtype=np.float32).reshape(K, 7),
+        centroids=cents.astype(np.float32),
+        n_points=counts.astype(np.int32),
+        boxes=boxes.astype(np.float32).reshape(K, 7),
         raw_points=raw,
         points=normalize(raw) if K else np.zeros((0, P, 3), np.float32),
     )

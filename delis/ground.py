@@ -56,7 +56,8 @@ def ground_mask(points: np.ndarray, cfg: GroundConfig = GroundConfig()) -> np.nd
     if cfg.method == "z":
         return np.asarray(points[:, 2] < cfg.z_cut)
     if cfg.method == "sectors":
-        return _sector_planes(np.asarray(points[:, :3], dtype=np.float64), cfg)
+        # float32 is ample for heights and halves the memory traffic; the plane sums are float64
+        return _sector_planes(np.asarray(points[:, :3], dtype=np.float32), cfg)
     raise ValueError(f"unknown ground method {cfg.method!r} (expected sectors, z or none)")
 
 
@@ -67,15 +68,19 @@ def _ring_edges(cfg: GroundConfig) -> np.ndarray:
 
 def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    r = np.hypot(x, y)
+    r = np.sqrt(x * x + y * y)
     edges = _ring_edges(cfg)
-    ring = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, cfg.n_rings - 1)
-    sector = ((np.arctan2(y, x) + np.pi) / (2 * np.pi) * cfg.n_sectors).astype(np.int64) % cfg.n_sectors
+    # the inverse of the square-root spacing, instead of a search over the edges
+    ring = np.minimum((cfg.n_rings * np.sqrt(r / cfg.max_range)).astype(np.int64), cfg.n_rings - 1)
+    sector = ((np.arctan2(y, x) + np.pi) * (cfg.n_sectors / (2 * np.pi))).astype(np.int64) % cfg.n_sectors
     nb = cfg.n_rings * cfg.n_sectors
     b = ring * cfg.n_sectors + sector
 
     # points sorted by bin, then z: the lowest points of each bin are its first
-    order = np.lexsort((z, b))
+    # (a float sort on z, then a stable radix sort on the small bin index: twice as fast as lexsort)
+    oz = np.argsort(z)
+    bin_type = np.int16 if nb < 2 ** 15 else np.int64
+    order = oz[np.argsort(b[oz].astype(bin_type), kind="stable")]
     bs, zs = b[order], z[order]
     starts = np.searchsorted(bs, np.arange(nb))
     counts = np.bincount(b, minlength=nb)

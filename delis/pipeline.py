@@ -19,13 +19,12 @@ from .segment import SegmentConfig, segment
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """All stage options. ``seed`` drives the resampling; ``box_method`` the box fit."""
+    """All stage options. ``seed`` drives the resampling."""
 
     ground: GroundConfig = field(default_factory=GroundConfig)
     crop: CropConfig = field(default_factory=CropConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     sample: SampleConfig = field(default_factory=SampleConfig)
-    box_method: str = "min_area"
     seed: int = 0
 
 
@@ -49,19 +48,18 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
     if n_bad:
         warnings.warn(f"{scan.path}: dropped {n_bad} points with NaN or inf coordinates", NonFiniteWarning,
                       stacklevel=2)
-    sel = np.flatnonzero(finite)
-    p = pts[sel]
+    p = pts if n_bad == 0 else pts[finite]
     t1 = time.perf_counter()
     keep = ~ground_mask(p, cfg.ground)
     t2 = time.perf_counter()
     keep &= crop_mask(p, cfg.crop, scan.calib, scan.path)
-    kept = sel[keep]
+    kept = np.flatnonzero(keep) if n_bad == 0 else np.flatnonzero(finite)[keep]
     t3 = time.perf_counter()
     sub = segment(pts[kept], cfg.segment)
     t4 = time.perf_counter()
     labels = np.full(len(pts), -1, dtype=np.int32)
     labels[kept] = sub
-    segs = build_segments(pts, labels, cfg.sample, seed=cfg.seed, box_method=cfg.box_method)
+    segs = build_segments(pts, labels, cfg.sample, seed=cfg.seed)
     t5 = time.perf_counter()
     segs.frame, segs.source = scan.frame, scan.path
     if scan.calib is not None:

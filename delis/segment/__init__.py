@@ -68,13 +68,14 @@ def filter_clusters(xyz: np.ndarray, labels: np.ndarray, cfg: SegmentConfig) -> 
         return np.full(len(labels), -1, dtype=np.int32)
     ids, inv = np.unique(labels[valid], return_inverse=True)
     k = len(ids)
+    if ids[-1] == k - 1:  # already 0..k-1 (the radius graph's): no renumbering sort needed
+        inv = labels[valid]
     counts = np.bincount(inv, minlength=k)
-    lo = np.full((k, 3), np.inf)
-    hi = np.full((k, 3), -np.inf)
-    pts = xyz[valid]
-    for d in range(3):
-        np.minimum.at(lo[:, d], inv, pts[:, d])
-        np.maximum.at(hi[:, d], inv, pts[:, d])
+    order = np.argsort(inv.astype(np.int16) if k < 2 ** 15 else inv, kind="stable")
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    pts = xyz[valid][order]
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
     ext = hi - lo
     keep = ((counts >= cfg.min_points) & (counts <= cfg.max_points) & (ext.max(1) >= cfg.min_extent)
             & (ext[:, :2].max(1) <= cfg.max_extent) & (ext[:, 2] <= cfg.max_height))

@@ -3,16 +3,20 @@
 The clusters are the connected components of the graph whose edges join points closer than r.
 Two backends give the same partition:
 
-- ``grid`` (default): points are bucketed into cubic cells of side r, so every neighbour of a
-  point lies in its own or one of the 26 adjacent cells; a union-find walks each cell against
-  itself and its 13 "forward" neighbours, and skips the distance test when both points already
-  share a root. That skip is what makes it fast: dense surfaces (a car at 8 m has a point every
-  few centimetres) merge after a few tests instead of enumerating every pair. Compiled with numba.
+- ``grid`` (default): points are bucketed into cubic cells of side s just under r/sqrt(3), so a
+  cell's diagonal is shorter than r and all points of one cell are joined without a test. Every
+  neighbour of a point then lies within two cells of its own, and since each cell is already
+  one piece, two cells merge on the first pair found closer than r: the search stops there,
+  and is skipped when the cells already share a root. Dense surfaces (a car at 8 m has a point
+  every few centimetres) cost a handful of tests instead of every pair. Union-find, compiled
+  with numba.
 - ``kdtree``: scipy ``cKDTree.query_pairs`` + ``csgraph.connected_components``; it lists every
   pair, which is exact and simple, and the reference the tests hold ``grid`` to.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -28,18 +32,21 @@ def radius_labels(xyz: np.ndarray, r: float, backend: str = "grid") -> np.ndarra
     n = len(xyz)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    cells = np.floor((xyz - xyz.min(0)) / r).astype(np.int64)
-    dims = cells.max(0) + 3  # margin so neighbour keys never wrap
-    cells += 1
+    side = r / math.sqrt(3.0) * (1.0 - 1e-9)
+    cells = np.floor((xyz - xyz.min(0)) / side).astype(np.int64)
+    dims = cells.max(0) + 5  # margin so neighbour keys never wrap
+    cells += 2
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     order = np.argsort(key, kind="stable")
     skey = key[order]
-    ukeys, starts = np.unique(skey, return_index=True)
-    ends = np.append(starts[1:], n)
-    pts = xyz[order]
-    offs = _forward_offsets(dims)
-    roots = _grid_union_find(pts, ukeys, starts, ends, offs, r * r)
-    _, comp = np.unique(roots, return_inverse=True)
+    starts = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])  # already sorted: no np.unique
+    ukeys = skey[starts]
+    ends = np.append(starts[1:], n).astype(np.int64)
+    pts = np.ascontiguousarray(xyz[order])
+    roots = _kernel()(pts, ukeys, starts.astype(np.int64), ends, _forward_offsets(dims, side, r), r * r)
+    # roots are indices of root points: number them 0..C-1 in order, without a sort
+    is_root = roots == np.arange(n)
+    comp = (np.cumsum(is_root) - 1)[roots]
     out = np.empty(n, dtype=np.int64)
     out[order] = comp
     return out
@@ -59,19 +66,29 @@ def kdtree_components(xyz: np.ndarray, r: float) -> np.ndarray:
     return labels.astype(np.int64)
 
 
-def _forward_offsets(dims: np.ndarray) -> np.ndarray:
-    """Key offsets of the 13 neighbour cells that come "after" a cell (the other 13 see it)."""
-    offs = []
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                o = (dx * dims[1] + dy) * dims[2] + dz
-                if o > 0:
-                    offs.append(o)
-    return np.array(offs, dtype=np.int64)
+def _forward_offsets(dims: np.ndarray, side: float, r: float) -> np.ndarray:
+    """The neighbour cells that can hold a point closer than r to one in a cell, and that come
+    "after" it in key order (the ones before see it from their side), as rows
+    ``(key offset of (dx, dy, 0), dz_min, dz_max)``: one row per column (dx, dy), whose cells
+    have consecutive keys."""
+    rows = []
+    for dx in range(-2, 3):
+        for dy in range(-2, 3):
+            dzs = [dz for dz in range(-2, 3)
+                   if side * math.sqrt(sum(max(abs(d) - 1, 0) ** 2 for d in (dx, dy, dz))) < r
+                   and (dx * dims[1] + dy) * dims[2] + dz > 0]
+            if dzs:
+                rows.append(((dx * dims[1] + dy) * dims[2], min(dzs), max(dzs)))
+    return np.array(sorted(rows), dtype=np.int64)
 
 
-def _load_kernel():
+_KERNEL = None
+
+
+def _kernel():
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
     import numba
 
     @numba.njit(cache=True)
@@ -86,64 +103,50 @@ def _load_kernel():
         return root
 
     @numba.njit(cache=True)
-    def link(parent, pts, s0, e0, s1, e1, same, r2):
-        # union every pair (i in [s0, e0), j in [s1, e1)) closer than r; j > i within one cell
-        for i in range(s0, e0):
-            ri = find(parent, i)
-            for j in range(i + 1 if same else s1, e1):
-                rj = find(parent, j)
-                if ri == rj:
-                    continue
-                d = ((pts[i, 0] - pts[j, 0]) ** 2 + (pts[i, 1] - pts[j, 1]) ** 2
-                     + (pts[i, 2] - pts[j, 2]) ** 2)
-                if d < r2:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
-                        ri = rj
-
-    @numba.njit(cache=True)
-    def cell_root(parent, s0, e0):
-        # the root shared by every point of a cell, or -1 when they differ
-        r = find(parent, s0)
-        for i in range(s0 + 1, e0):
-            if find(parent, i) != r:
-                return -1
-        return r
-
-    @numba.njit(cache=True)
     def union_find(pts, ukeys, starts, ends, offs, r2):
         n = pts.shape[0]
-        parent = np.arange(n)
         m = ukeys.shape[0]
+        # each cell is a clique: its points hang off its first point
+        parent = np.empty(n, dtype=np.int64)
         for c in range(m):
-            link(parent, pts, starts[c], ends[c], starts[c], ends[c], True, r2)
+            for i in range(starts[c], ends[c]):
+                parent[i] = starts[c]
+        # one cursor per neighbour column: cell keys grow with c, so every cursor only moves on
+        ncol = offs.shape[0]
+        cursor = np.zeros(ncol, dtype=np.int64)
         for c in range(m):
             s0, e0 = starts[c], ends[c]
-            for o in offs:
-                k = ukeys[c] + o
-                c2 = np.searchsorted(ukeys, k)
-                if c2 >= m or ukeys[c2] != k:
-                    continue
-                s1, e1 = starts[c2], ends[c2]
-                # two cells already in one component need no test at all
-                ra = cell_root(parent, s0, e0)
-                if ra >= 0 and ra == cell_root(parent, s1, e1):
-                    continue
-                link(parent, pts, s0, e0, s1, e1, False, r2)
+            for g in range(ncol):
+                lo = ukeys[c] + offs[g, 0] + offs[g, 1]
+                hi = ukeys[c] + offs[g, 0] + offs[g, 2]
+                c2 = cursor[g]
+                while c2 < m and ukeys[c2] < lo:
+                    c2 += 1
+                cursor[g] = c2
+                while c2 < m and ukeys[c2] <= hi:
+                    ra = find(parent, s0)
+                    rb = find(parent, starts[c2])
+                    if ra != rb:
+                        s1, e1 = starts[c2], ends[c2]
+                        hit = False
+                        for i in range(s0, e0):
+                            for j in range(s1, e1):
+                                d = ((pts[i, 0] - pts[j, 0]) ** 2 + (pts[i, 1] - pts[j, 1]) ** 2
+                                     + (pts[i, 2] - pts[j, 2]) ** 2)
+                                if d < r2:
+                                    hit = True
+                                    break
+                            if hit:
+                                break
+                        if hit:
+                            if ra < rb:
+                                parent[rb] = ra
+                            else:
+                                parent[ra] = rb
+                    c2 += 1
         for i in range(n):
             parent[i] = find(parent, i)
         return parent
 
+    _KERNEL = union_find
     return union_find
-
-
-_KERNEL = None
-
-
-def _grid_union_find(pts, ukeys, starts, ends, offs, r2):
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = _load_kernel()
-    return _KERNEL(pts, ukeys, starts, ends, offs, r2)
