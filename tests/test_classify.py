@@ -145,3 +145,12 @@ def test_the_bundled_model_is_small_and_classifies_the_thesis_val_set():
     # the thesis reported 94.7%; the shape-feature gradient boosting baseline gets 97.1%
     assert fig["accuracy"] >= 0.96, fig
     assert min(fig["per_class"].values()) >= 0.9, fig
+
+
+def test_the_cli_starts_without_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, delis.cli; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -121,3 +121,21 @@ def test_gt_objects_from_a_scan_with_boxes():
     # every car point above the ground clearance, and no ground point
     assert len(cs.points[0]) == int((car[:, 2] > -1.7 + 0.15).sum())
     assert len(cs.points[1]) == int((ped[:, 2] > -1.7 + 0.15).sum())
+
+
+def test_background_clusters_are_the_segments_outside_every_gt_box():
+    from types import SimpleNamespace
+
+    from conftest import synthetic_scan
+
+    from delis.model.data import clusters_from_scan
+
+    pts = synthetic_scan(0)  # boxes at (8, 3), (12, -4), (-10, 6) on a road at z = -1.73
+    boxes = np.array([[8, 3, -1.73 + 0.8, 4.0, 1.8, 1.5, 0.0]])
+    scan = SimpleNamespace(points=pts, gt_boxes=boxes, gt_types=["Car"], path="s/000003.bin", frame="000003",
+                           calib=None, semantic=None, instance=None)
+    cs = clusters_from_scan(scan, background=True)
+    assert list(cs.kinds) == ["gt", "background", "background"]
+    assert [CLASSES[i] for i in cs.labels] == ["Car", "Misc", "Misc"]
+    centres = sorted(tuple(np.round(p[:, :2].mean(0))) for p in cs.points[1:])
+    assert centres == [(-10.0, 6.0), (12.0, -4.0)]

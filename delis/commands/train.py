@@ -18,7 +18,7 @@ def _tc(name):
 
 
 def _mc(name):
-    from ..model.pointnet import PointNetConfig
+    from ..model.config import PointNetConfig
 
     return default(PointNetConfig, name)
 
