@@ -8,7 +8,6 @@ from ``delis classify``), detection AP (``<frame>.txt`` KITTI result files).
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 

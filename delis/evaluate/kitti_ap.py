@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, LabelError
-from .iou import bev_iou_pairs, image_iou, image_iou_pairs, iou3d_pairs
+from .iou import bev_iou_pairs, image_iou_pairs, iou3d_pairs
 
 CLASSES = ("Car", "Pedestrian", "Cyclist")
 DIFFICULTIES = ("easy", "moderate", "hard")
@@ -497,4 +497,4 @@ def ap_json(res: dict) -> dict:
 
 __all__ = ["CLASSES", "DIFFICULTIES", "METRICS", "RECALLS", "IOU_SETS", "FrameBoxes", "load_frames",
            "get_thresholds", "clean_data", "evaluate_kitti", "evaluate_folders", "ap_table", "ap_json",
-           "image_iou"]
+           "Curve"]
