@@ -23,6 +23,8 @@ class SegmentConfig:
         (scipy cKDTree.query_pairs + connected components, the reference). Same clusters.
     min_cluster_size, min_samples, cluster_selection_epsilon: passed to hdbscan
         (``min_samples=None`` means min_cluster_size, as in hdbscan).
+    voxel: for ``"hdbscan"``: cluster one mean point per voxel of this size, metres (0 = every
+        point); then min_cluster_size and min_samples count voxels.
     min_points, max_points: clusters outside this point count are dropped (labels -1).
     min_extent: clusters whose largest axis-aligned extent is smaller are dropped, metres.
     max_extent: clusters with a BEV extent (x or y) larger than this are dropped (buildings,
@@ -33,9 +35,10 @@ class SegmentConfig:
     method: str = "radius"
     radius: float = 0.5
     backend: str = "grid"
-    min_cluster_size: int = 20
-    min_samples: int | None = 5
+    min_cluster_size: int = 10
+    min_samples: int | None = 3
     cluster_selection_epsilon: float = 0.3
+    voxel: float = 0.2
     min_points: int = 10
     max_points: int = 20000
     min_extent: float = 0.2
