@@ -1,0 +1,167 @@
+"""Benchmark the segment stage on real KITTI scans: median ms per scan and Hz, per stage.
+
+    python scripts/bench_segment.py [SCAN_DIR_OR_ROOT ...] [--repeat N] [--no-hdbscan]
+
+Default inputs: every .bin under ../shared/kitti (object/training, unlabeled, semantic).
+Runs on one core (numba and BLAS threads pinned to 1) and times, per scan:
+
+- delis radius mode, the whole stage from reading the .bin to the written npz
+  (load, ground, crop, segment, clusters, write);
+- baseline 1: scipy cKDTree.query_pairs(r) + csgraph.connected_components on the very same
+  non-ground, cropped points (the textbook radius graph);
+- delis hdbscan mode, the whole stage;
+- baseline 2: the DELIS thesis configuration, hdbscan(min_cluster_size=200) on the points with
+  z > -1.64 and |x|, |y| < 40.
+
+Prints a Markdown table (for the README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "kitti"
+
+
+def scan_paths(args):
+    if not args:
+        args = [str(SHARED)]
+    out = []
+    for a in args:
+        if os.path.isdir(a):
+            out += sorted(glob.glob(os.path.join(a, "**", "*.bin"), recursive=True))
+        else:
+            out.append(a)
+    return out
+
+
+def time_full(paths, cfg, out_dir, repeat):
+    """Per-scan wall time of read -> segment -> write npz; and per-stage medians."""
+    from delis.io.readers import open_input
+    from delis.io.writers import write_segments
+    from delis.pipeline import segment_scan
+
+    totals, stages = [], {}
+    for rep in range(repeat):
+        for p in paths:
+            tm = {}
+            t0 = time.perf_counter()
+            scan = open_input(p)[0]
+            t1 = time.perf_counter()
+            segs = segment_scan(scan, cfg, timings=tm)
+            t2 = time.perf_counter()
+            write_segments(os.path.join(out_dir, f"{scan.frame}.npz"), segs, overwrite=True)
+            t3 = time.perf_counter()
+            tm["load"] = t1 - t0
+            tm["write"] = t3 - t2
+            totals.append(t3 - t0)
+            for k, v in tm.items():
+                stages.setdefault(k, []).append(v)
+    return totals, {k: statistics.median(v) for k, v in stages.items()}
+
+
+def time_kdtree_baseline(paths, cfg, repeat):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from delis.crop import crop_mask
+    from delis.ground import ground_mask
+    from delis.io.kitti import read_velodyne
+
+    times = []
+    for _ in range(repeat):
+        for p in paths:
+            pts = read_velodyne(p)
+            keep = ~ground_mask(pts, cfg.ground) & crop_mask(pts, cfg.crop)
+            x = pts[keep, :3].astype(np.float64)
+            t0 = time.perf_counter()
+            pairs = cKDTree(x).query_pairs(cfg.segment.radius, output_type="ndarray")
+            g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(x), len(x)))
+            connected_components(g, directed=False)
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def time_thesis_baseline(paths, repeat):
+    import hdbscan
+
+    from delis.io.kitti import read_velodyne
+
+    times = []
+    for _ in range(repeat):
+        for p in paths:
+            pts = read_velodyne(p)
+            m = (pts[:, 2] > -1.64) & (np.abs(pts[:, 0]) < 40) & (np.abs(pts[:, 1]) < 40)
+            t0 = time.perf_counter()
+            hdbscan.HDBSCAN(min_cluster_size=200, core_dist_n_jobs=1).fit_predict(pts[m, :3])
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def row(name, times):
+    med = statistics.median(times)
+    return f"| {name} | {1000 * med:.1f} | {1 / med:.1f} |"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("inputs", nargs="*")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-hdbscan", action="store_true", help="skip the (slow) HDBSCAN rows")
+    ap.add_argument("--thesis-scans", type=int, default=4, help="scans for the slow thesis baseline")
+    a = ap.parse_args()
+
+    import dataclasses
+
+    from delis.pipeline import PipelineConfig
+    from delis.segment import SegmentConfig
+
+    paths = scan_paths(a.inputs)
+    if not paths:
+        sys.exit(f"no scans found under {a.inputs or SHARED}")
+    print(f"{len(paths)} scans, {a.repeat} repeats, 1 thread; median per scan", file=sys.stderr)
+    cfg = PipelineConfig()
+    hcfg = dataclasses.replace(cfg, segment=dataclasses.replace(cfg.segment, method="hdbscan"))
+    with tempfile.TemporaryDirectory() as out:
+        time_full(paths[:1], cfg, out, 1)  # warm-up: numba kernel from its cache, file cache
+        radius_t, radius_st = time_full(paths, cfg, out, a.repeat)
+        kd_t = time_kdtree_baseline(paths, cfg, a.repeat)
+        lines = ["| what (per scan, one core) | median ms | Hz |", "|---|---:|---:|",
+                 row("delis radius mode: read .bin -> written npz", radius_t)]
+        for k in ("load", "ground", "crop", "segment", "clusters", "write"):
+            lines.append(f"| &nbsp;&nbsp;{k} | {1000 * radius_st[k]:.1f} | |")
+        lines.append(row(f"baseline: cKDTree.query_pairs(r={cfg.segment.radius}) + connected_components "
+                         "(segmentation only)", kd_t))
+        ratio = statistics.median(kd_t) / statistics.median(radius_t)
+        notes = [f"radius mode whole stage vs the cKDTree baseline's segmentation alone: {ratio:.1f}x faster"]
+        if not a.no_hdbscan:
+            few = paths[: a.thesis_scans]
+            h_t, h_st = time_full(few, hcfg, out, 1)
+            th_t = time_thesis_baseline(few, 1)
+            lines.append(row("delis hdbscan mode: read .bin -> written npz", h_t))
+            lines.append(f"| &nbsp;&nbsp;segment | {1000 * h_st['segment']:.1f} | |")
+            lines.append(row("baseline: DELIS thesis hdbscan(min_cluster_size=200), z > -1.64, |x|,|y| < 40", th_t))
+            notes.append(f"hdbscan mode whole stage vs the thesis configuration: "
+                         f"{statistics.median(th_t) / statistics.median(h_t):.1f}x faster ({len(few)} scans)")
+    print("\n".join(lines))
+    print()
+    for n in notes:
+        print("- " + n)
+
+
+if __name__ == "__main__":
+    main()
