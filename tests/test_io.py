@@ -218,4 +218,4 @@ def test_raw_drive_through_pykitti_with_tracklets(tmp_path):
 def test_help_lists_the_defaults():
     res = CliRunner().invoke(cli, ["segment", "--help"])
     assert res.exit_code == 0
-    assert "--radius FLOAT" in res.output and "default: 0.5" in res.output
+    assert "--radius FLOAT" in res.output and "default: 0.35" in res.output

@@ -118,4 +118,4 @@ def test_pipeline_on_real_frames_finds_the_labelled_objects(object_root):
             if r["type"] in ("Car", "Pedestrian", "Cyclist") and r["status"] != "sparse" and r["range"] < 40:
                 total += 1
                 found += r["status"] == "found"
-    assert total >= 15 and found / total >= 0.8  # 15 of 18 with the defaults
+    assert total >= 15 and found / total >= 0.85  # 16 of 18 with the defaults

@@ -33,7 +33,7 @@ class SegmentConfig:
     """
 
     method: str = "radius"
-    radius: float = 0.5
+    radius: float = 0.35
     backend: str = "grid"
     min_cluster_size: int = 10
     min_samples: int | None = 3
