@@ -86,24 +86,40 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
     labels = np.where(valid, new_id[np.maximum(labels, 0)], -1).astype(np.int32)
     K = int(keep.sum())
     counts = counts[keep]
-    xyz = np.asarray(points[:, :3], dtype=np.float64)
-    valid = labels >= 0
-    lv = labels[valid]
-    cents = np.stack([np.bincount(lv, weights=xyz[valid, d], minlength=K) for d in range(3)], 1)
+    idx = np.flatnonzero(labels >= 0)
+    q = np.asarray(points[idx, :3], dtype=np.float64)  # only the clustered points
+    lv = labels[idx]
+    cents = np.stack([np.bincount(lv, weights=q[:, d], minlength=K) for d in range(3)], 1)
     cents /= np.maximum(counts, 1)[:, None]
-    boxes = fit_boxes(xyz, labels, K)
-    order = np.argsort(labels, kind="stable")
-    first = np.searchsorted(labels[order], np.arange(K + 1))
-    P = cfg.n_points
-    raw = np.empty((K, P, 3), dtype=np.float32)
-    for c in range(K):
-        idx = order[first[c]:first[c + 1]]
-        raw[c] = xyz[idx[resample_indices(len(idx), cfg, rng, xyz[idx])]]
+    boxes = fit_boxes(q, lv, K)
+    raw = q[_resample_all(lv, counts, cfg, rng, q)].astype(np.float32).reshape(K, cfg.n_points, 3)
     return Segments(
         labels=labels,
         centroids=cents.astype(np.float32),
         n_points=counts.astype(np.int32),
         boxes=boxes.astype(np.float32).reshape(K, 7),
         raw_points=raw,
-        points=normalize(raw) if K else np.zeros((0, P, 3), np.float32),
+        points=normalize(raw) if K else np.zeros((0, cfg.n_points, 3), np.float32),
     )
+
+
+def _resample_all(lv: np.ndarray, counts: np.ndarray, cfg: SampleConfig, rng: np.random.Generator,
+                  q: np.ndarray) -> np.ndarray:
+    """(K, P) indices into the clustered points: each cluster resampled as
+    :func:`delis.sample.resample_indices` does, all clusters in one sort for random sampling."""
+    K, P = len(counts), cfg.n_points
+    if cfg.method == "fps" or K == 0:
+        order = np.argsort(lv, kind="stable")
+        first = np.r_[0, np.cumsum(counts)]
+        out = np.empty((K, P), dtype=np.int64)
+        for c in range(K):
+            members = order[first[c]:first[c + 1]]
+            out[c] = members[resample_indices(len(members), cfg, rng, q[members])]
+        return out
+    # a random key per point, sorted within each cluster: the first P are a draw without replacement
+    order = np.lexsort((rng.random(len(lv)), lv))
+    first = np.r_[0, np.cumsum(counts)[:-1]]
+    j = np.arange(P)[None, :]
+    n = counts[:, None]
+    pos = np.where(j < n, j, rng.integers(0, 2 ** 62, size=(K, P)) % n)  # below P: all, then duplicates
+    return order[first[:, None] + pos]

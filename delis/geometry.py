@@ -77,14 +77,14 @@ def fit_boxes(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
     Returns (k, 7) ``(x, y, z, l, w, h, yaw)`` with ``l >= w`` and yaw in [-pi/2, pi/2).
     Hull and calipers run in one compiled pass over all clusters (numba).
     """
-    p = np.asarray(points, dtype=np.float64)[:, :3]
-    labels = np.asarray(labels, dtype=np.int64)
+    p = np.asarray(points)[:, :3]
+    labels = np.asarray(labels)
     sel = np.flatnonzero((labels >= 0) & (labels < k))
     # sorted by cluster, then x, then y: what the monotone-chain hull needs
     order = sel[np.lexsort((p[sel, 1], p[sel, 0], labels[sel]))]
     lab = labels[order]
     starts = np.searchsorted(lab, np.arange(k + 1))
-    return _box_kernel()(np.ascontiguousarray(p[order]), starts)
+    return _box_kernel()(np.ascontiguousarray(p[order], dtype=np.float64), starts)
 
 
 _BOX_KERNEL = None
