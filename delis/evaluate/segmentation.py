@@ -123,19 +123,22 @@ def summarize(records: list[dict], max_range: float | None = None) -> dict:
 def evaluate_segmentation(gt_inputs, pred_dir: str, cfg: SegEvalConfig = SegEvalConfig()) -> dict:
     """Segment outputs in ``pred_dir`` (``<frame>.npz``) against the ground truth of ``gt_inputs``.
 
-    Returns {"config", "frames", "objects": [records], "table": summarize(all),
-    "table_40m": summarize(within 40 m)}. Frames with ground truth but no prediction are an error.
+    Returns {"config", "frames", "frames_without_prediction", "objects": [records],
+    "table": summarize(all), "table_40m": summarize(within 40 m)}. Ground-truth frames with no
+    prediction are skipped and listed (so a run on part of a data set can be scored); no match
+    at all is an error.
     """
     from ..io.readers import open_inputs
     from ..io.writers import read_segments
 
     if isinstance(gt_inputs, (str, os.PathLike)):
         gt_inputs = [os.fspath(gt_inputs)]
-    records, frames = [], []
+    records, frames, unpredicted = [], [], []
     for ds in open_inputs(gt_inputs):
         for i in range(len(ds)):
             pred = os.path.join(pred_dir, f"{ds.frames[i]}.npz")
             if not os.path.exists(pred):
+                unpredicted.append(ds.frames[i])
                 continue
             scan = ds[i]
             if scan.gt_boxes is None:
@@ -151,7 +154,7 @@ def evaluate_segmentation(gt_inputs, pred_dir: str, cfg: SegEvalConfig = SegEval
     if not frames:
         raise InputError("no predicted <frame>.npz matches a ground-truth frame", pred_dir)
     return {"config": {"iou_threshold": cfg.iou_threshold, "min_gt_points": cfg.min_gt_points},
-            "frames": frames, "objects": records, "table": summarize(records),
+            "frames": frames, "frames_without_prediction": unpredicted, "objects": records, "table": summarize(records),
             "table_40m": summarize(records, max_range=40.0)}
 
 
@@ -171,6 +174,9 @@ def format_segmentation(report: dict) -> str:
                 continue
             lines.append(f"{cls:<15}{band:<8}{d['n']:>8}{d['recall']:>9.1f}{d['over']:>7}{d['under']:>8}"
                          f"{d['missed']:>8}{d['mean_iou']:>9.2f}")
+    if report.get("frames_without_prediction"):
+        lines.append(f"({len(report['frames_without_prediction'])} ground-truth frames have no prediction "
+                     "and are not counted)")
     t40 = report["table_40m"].get("All", {}).get("all")
     if t40:
         lines.append(f"Within 40 m: {t40['found']}/{t40['n']} found, recall {t40['recall']:.1f}%")
