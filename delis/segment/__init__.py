@@ -69,11 +69,12 @@ def filter_clusters(xyz: np.ndarray, labels: np.ndarray, cfg: SegmentConfig) -> 
     valid = labels >= 0
     if not valid.any():
         return np.full(len(labels), -1, dtype=np.int32)
-    ids, inv = np.unique(labels[valid], return_inverse=True)
-    k = len(ids)
-    if ids[-1] == k - 1:  # already 0..k-1 (the radius graph's): no renumbering sort needed
-        inv = labels[valid]
-    counts = np.bincount(inv, minlength=k)
+    inv = labels[valid]
+    counts = np.bincount(inv)
+    if not counts.all():  # ids with gaps (hdbscan's are 0..k-1 too, but be safe): renumber
+        _, inv = np.unique(inv, return_inverse=True)
+        counts = np.bincount(inv)
+    k = len(counts)
     order = np.argsort(inv.astype(np.int16) if k < 2 ** 15 else inv, kind="stable")
     starts = np.r_[0, np.cumsum(counts)[:-1]]
     pts = xyz[valid][order]
