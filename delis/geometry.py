@@ -163,3 +163,43 @@ def _box_kernel():
 
     _BOX_KERNEL = boxes
     return boxes
+
+
+#: Typical KITTI box sizes (l, w, h) in metres, the means of the KITTI training labels.
+CLASS_SIZE_PRIORS = {"Car": (3.88, 1.63, 1.53), "Pedestrian": (0.84, 0.66, 1.76), "Cyclist": (1.76, 0.60, 1.74)}
+
+
+def complete_boxes(boxes: np.ndarray, classes, priors: dict = CLASS_SIZE_PRIORS) -> np.ndarray:
+    """Grow fitted boxes to at least their class's typical size, away from the sensor.
+
+    A LiDAR sees the near faces of an object only, so a box fitted to its points is short on the
+    far side, and ground removal takes the bottom few centimetres. For each box whose class has a
+    prior (l, w, h), a side shorter than the prior is lengthened to it, keeping the face nearest
+    the sensor where it is (the far face moves); a box lower than the prior is extended
+    downwards. Boxes already as large as the prior, and classes without one (Misc), are kept.
+
+    boxes: (K, 7) ``x y z l w h yaw``; classes: K class names. Returns a new (K, 7) array.
+    """
+    out = np.array(boxes, dtype=np.float64, copy=True).reshape(-1, 7)
+    for k, cls in enumerate(classes):
+        prior = priors.get(str(cls))
+        if prior is None:
+            continue
+        x, y, z, l, w, h, yaw = out[k]
+        c, s = np.cos(yaw), np.sin(yaw)
+        axes = (np.array([c, s]), np.array([-s, c]))
+        centre = np.array([x, y])
+        dims = [l, w]
+        for i, (axis, want) in enumerate(zip(axes, prior[:2])):
+            grow = want - dims[i]
+            if grow <= 0:
+                continue
+            # the sensor is at the origin: move the centre along the axis, away from it
+            away = -np.sign(np.dot(-centre, axis)) or 1.0
+            centre = centre + axis * away * grow / 2
+            dims[i] = want
+        if h < prior[2]:
+            z -= (prior[2] - h) / 2
+            h = prior[2]
+        out[k] = [centre[0], centre[1], z, dims[0], dims[1], h, yaw]
+    return out
