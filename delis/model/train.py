@@ -58,7 +58,9 @@ class TrainConfig:
     epochs: upper bound on epochs; patience: stop after this many epochs without a lower
     validation loss. batch_size, lr (AdamW, cosine decay to 0 over ``epochs``),
     weight_decay, label_smoothing (0.2). balance: ``"weights"`` (class-weighted loss),
-    ``"sampler"`` (class-balanced sampling) or ``"none"``. val_fraction: share of the
+    ``"sampler"`` (class-balanced sampling) or ``"none"``. Class weights are
+    ``n / (n_classes * n_c)``, capped at ``max_class_weight`` (5) so a class with a handful of
+    objects (9 cyclists in 40 simulated scenes) does not swamp the loss. val_fraction: share of the
     training objects held out when no validation set is given (split by object).
     threads: torch threads (None: torch's default). seed: everything random.
     """
@@ -70,6 +72,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     label_smoothing: float = 0.2
     balance: str = "weights"
+    max_class_weight: float = 5.0
     val_fraction: float = 0.15
     n_points: int = 128
     threads: int | None = None
@@ -179,6 +182,7 @@ def train_model(train: ClusterSet, val: ClusterSet | None = None, model_cfg=None
     present = counts > 0
     w = np.zeros(len(CLASSES))
     w[present] = counts.sum() / (present.sum() * counts[present])
+    w = np.minimum(w, cfg.max_class_weight)
     weight = torch.tensor(w, dtype=torch.float32) if cfg.balance == "weights" else None
     steps_per_epoch = max(1, math.ceil(len(train) / cfg.batch_size))
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
