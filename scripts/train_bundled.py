@@ -126,7 +126,9 @@ def main(argv=None) -> int:
         pred = model(torch.from_numpy(x), torch.from_numpy(e))[0].argmax(1).numpy()
     fig = classification_figures(val.labels, pred)
     data = describe(sets)
-    data["sim"] = None if sim is None else {"dir": str(sim), "scenes": SIM_SCENES, "seed": SIM_SEED}
+    if sim is not None:
+        data["sim"].update({"dir": str(sim), "scenes": SIM_SCENES, "seed": SIM_SEED,
+                            "made_by": f"delis simulate --scenes {SIM_SCENES} --seed {SIM_SEED}"})
     data["thesis_train"]["path"] = "shared/delis_clusters/train.npz"
     if "kitti" in data:
         data["kitti"]["path"] = "shared/kitti/object/training"
