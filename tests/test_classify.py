@@ -143,7 +143,7 @@ def test_the_bundled_model_is_small_and_classifies_the_thesis_val_set():
     probs = clf.predict_clusters(cs.points, seed=0)
     fig = classification_figures(cs.labels, probs.argmax(1))
     # the thesis reported 94.7%; the shape-feature gradient boosting baseline gets 97.1%
-    assert fig["accuracy"] >= 0.96, fig
+    assert fig["accuracy"] >= 0.97, fig
     assert min(fig["per_class"].values()) >= 0.9, fig
 
 
