@@ -75,7 +75,7 @@ def fit_boxes(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
     The BEV rectangle is the smallest-area one around the cluster's convex hull (exact: one
     side of the minimum rectangle lies on a hull edge); the z extent is the points' min..max.
     Returns (k, 7) ``(x, y, z, l, w, h, yaw)`` with ``l >= w`` and yaw in [-pi/2, pi/2).
-    Hull and calipers run in one compiled pass over all clusters (numba).
+    Hull and calipers run in one compiled pass over all clusters (C, ``delis/_native.c``).
     """
     p = np.asarray(points)[:, :3]
     labels = np.asarray(labels)
@@ -84,85 +84,11 @@ def fit_boxes(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
     order = sel[np.lexsort((p[sel, 1], p[sel, 0], labels[sel]))]
     lab = labels[order]
     starts = np.searchsorted(lab, np.arange(k + 1))
-    return _box_kernel()(np.ascontiguousarray(p[order], dtype=np.float64), starts)
+    from ._native import fit_boxes_sorted
 
-
-_BOX_KERNEL = None
-
-
-def _box_kernel():
-    global _BOX_KERNEL
-    if _BOX_KERNEL is not None:
-        return _BOX_KERNEL
-    import numba
-
-    @numba.njit(cache=True)
-    def cross(ox, oy, ax, ay, bx, by):
-        return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
-
-    @numba.njit(cache=True)
-    def boxes(p, starts):
-        k = starts.shape[0] - 1
-        out = np.zeros((k, 7))
-        hull = np.empty((p.shape[0] * 2 + 2, 2))
-        for c in range(k):
-            s, e = starts[c], starts[c + 1]
-            n = e - s
-            if n == 0:
-                continue
-            z0, z1 = p[s, 2], p[s, 2]
-            for i in range(s, e):
-                z0 = min(z0, p[i, 2])
-                z1 = max(z1, p[i, 2])
-            # Andrew's monotone chain over points sorted by x then y
-            h = 0
-            for i in range(s, e):
-                while h >= 2 and cross(hull[h - 2, 0], hull[h - 2, 1], hull[h - 1, 0], hull[h - 1, 1],
-                                       p[i, 0], p[i, 1]) <= 0:
-                    h -= 1
-                hull[h, 0], hull[h, 1] = p[i, 0], p[i, 1]
-                h += 1
-            lo = h + 1
-            for i in range(e - 2, s - 1, -1):
-                while h >= lo and cross(hull[h - 2, 0], hull[h - 2, 1], hull[h - 1, 0], hull[h - 1, 1],
-                                        p[i, 0], p[i, 1]) <= 0:
-                    h -= 1
-                hull[h, 0], hull[h, 1] = p[i, 0], p[i, 1]
-                h += 1
-            if h > 1:
-                h -= 1  # the last point repeats the first
-            best = np.inf
-            ba, bu0, bu1, bv0, bv1 = 0.0, 0.0, 0.0, 0.0, 0.0
-            for j in range(h):
-                dx = hull[(j + 1) % h, 0] - hull[j, 0]
-                dy = hull[(j + 1) % h, 1] - hull[j, 1]
-                if dx == 0.0 and dy == 0.0 and h > 1:
-                    continue
-                a = np.arctan2(dy, dx) if h > 1 else 0.0
-                ca, sa = np.cos(a), np.sin(a)
-                u0, u1, v0, v1 = np.inf, -np.inf, np.inf, -np.inf
-                for m in range(h):
-                    u = ca * hull[m, 0] + sa * hull[m, 1]
-                    v = -sa * hull[m, 0] + ca * hull[m, 1]
-                    u0, u1, v0, v1 = min(u0, u), max(u1, u), min(v0, v), max(v1, v)
-                area = (u1 - u0) * (v1 - v0)
-                # ties (collinear clusters have zero area): take the longer rectangle
-                if area < best - 1e-12 or (abs(area - best) <= 1e-12 and (u1 - u0) > (bu1 - bu0)):
-                    best, ba, bu0, bu1, bv0, bv1 = area, a, u0, u1, v0, v1
-            l, w, a = bu1 - bu0, bv1 - bv0, ba
-            uc, vc = 0.5 * (bu0 + bu1), 0.5 * (bv0 + bv1)
-            ca, sa = np.cos(ba), np.sin(ba)
-            if w > l:
-                l, w, a = w, l, a + np.pi / 2
-            out[c, 0] = ca * uc - sa * vc
-            out[c, 1] = sa * uc + ca * vc
-            out[c, 2] = 0.5 * (z0 + z1)
-            out[c, 3], out[c, 4], out[c, 5] = l, w, z1 - z0
-            out[c, 6] = (a + np.pi / 2) % np.pi - np.pi / 2
-        return out
-
-    _BOX_KERNEL = boxes
-    return boxes
+    out = np.empty((k, 7))
+    fit_boxes_sorted(np.ascontiguousarray(p[order], dtype=np.float64), starts.astype(np.int64), out)
+    return out
 
 
 #: Typical KITTI box sizes (l, w, h) in metres, the means of the KITTI training labels.

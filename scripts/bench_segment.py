@@ -3,7 +3,7 @@
     python scripts/bench_segment.py [SCAN_DIR_OR_ROOT ...] [--repeat N] [--no-hdbscan]
 
 Default inputs: every .bin under ../shared/kitti (object/training, unlabeled, semantic).
-Runs on one core (numba and BLAS threads pinned to 1) and times, per scan:
+Runs on one core (BLAS threads pinned to 1; the C kernels are single-threaded) and times, per scan:
 
 - delis radius mode, the whole stage from reading the .bin to the written npz
   (load, ground, crop, segment, clusters, write);
@@ -27,7 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -137,7 +136,7 @@ def main():
     cfg = PipelineConfig()
     hcfg = dataclasses.replace(cfg, segment=dataclasses.replace(cfg.segment, method="hdbscan"))
     with tempfile.TemporaryDirectory() as out:
-        time_full(paths[:1], cfg, out, 1)  # warm-up: numba kernel from its cache, file cache
+        time_full(paths[:1], cfg, out, 1)  # warm-up: file cache, lazy imports
         radius_t, radius_st = time_full(paths, cfg, out, a.repeat)
         kd_t = time_kdtree_baseline(paths, cfg, a.repeat)
         lines = ["| what (per scan, one core) | median ms | Hz |", "|---|---:|---:|",

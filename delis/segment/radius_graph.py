@@ -8,8 +8,8 @@ Two backends give the same partition:
   neighbour of a point then lies within two cells of its own, and since each cell is already
   one piece, two cells merge on the first pair found closer than r: the search stops there,
   and is skipped when the cells already share a root. Dense surfaces (a car at 8 m has a point
-  every few centimetres) cost a handful of tests instead of every pair. Union-find, compiled
-  with numba.
+  every few centimetres) cost a handful of tests instead of every pair. Union-find, in C
+  (``delis/_native.c``).
 - ``kdtree``: scipy ``cKDTree.query_pairs`` + ``csgraph.connected_components``; it lists every
   pair, which is exact and simple, and the reference the tests hold ``grid`` to.
 """
@@ -43,7 +43,11 @@ def radius_labels(xyz: np.ndarray, r: float, backend: str = "grid") -> np.ndarra
     ukeys = skey[starts]
     ends = np.append(starts[1:], n).astype(np.int64)
     pts = np.ascontiguousarray(xyz[order])
-    roots = _kernel()(pts, ukeys, starts.astype(np.int64), ends, _forward_offsets(dims, side, r), r * r)
+    from .._native import union_find
+
+    roots = np.empty(n, dtype=np.int64)
+    union_find(pts, np.ascontiguousarray(ukeys), starts.astype(np.int64), ends, _forward_offsets(dims, side, r),
+               float(r * r), roots)
     # roots are indices of root points: number them 0..C-1 in order, without a sort
     is_root = roots == np.arange(n)
     comp = (np.cumsum(is_root) - 1)[roots]
@@ -80,73 +84,3 @@ def _forward_offsets(dims: np.ndarray, side: float, r: float) -> np.ndarray:
             if dzs:
                 rows.append(((dx * dims[1] + dy) * dims[2], min(dzs), max(dzs)))
     return np.array(sorted(rows), dtype=np.int64)
-
-
-_KERNEL = None
-
-
-def _kernel():
-    global _KERNEL
-    if _KERNEL is not None:
-        return _KERNEL
-    import numba
-
-    @numba.njit(cache=True)
-    def find(parent, i):
-        root = i
-        while parent[root] != root:
-            root = parent[root]
-        while parent[i] != root:  # path compression
-            nxt = parent[i]
-            parent[i] = root
-            i = nxt
-        return root
-
-    @numba.njit(cache=True)
-    def union_find(pts, ukeys, starts, ends, offs, r2):
-        n = pts.shape[0]
-        m = ukeys.shape[0]
-        # each cell is a clique: its points hang off its first point
-        parent = np.empty(n, dtype=np.int64)
-        for c in range(m):
-            for i in range(starts[c], ends[c]):
-                parent[i] = starts[c]
-        # one cursor per neighbour column: cell keys grow with c, so every cursor only moves on
-        ncol = offs.shape[0]
-        cursor = np.zeros(ncol, dtype=np.int64)
-        for c in range(m):
-            s0, e0 = starts[c], ends[c]
-            for g in range(ncol):
-                lo = ukeys[c] + offs[g, 0] + offs[g, 1]
-                hi = ukeys[c] + offs[g, 0] + offs[g, 2]
-                c2 = cursor[g]
-                while c2 < m and ukeys[c2] < lo:
-                    c2 += 1
-                cursor[g] = c2
-                while c2 < m and ukeys[c2] <= hi:
-                    ra = find(parent, s0)
-                    rb = find(parent, starts[c2])
-                    if ra != rb:
-                        s1, e1 = starts[c2], ends[c2]
-                        hit = False
-                        for i in range(s0, e0):
-                            for j in range(s1, e1):
-                                d = ((pts[i, 0] - pts[j, 0]) ** 2 + (pts[i, 1] - pts[j, 1]) ** 2
-                                     + (pts[i, 2] - pts[j, 2]) ** 2)
-                                if d < r2:
-                                    hit = True
-                                    break
-                            if hit:
-                                break
-                        if hit:
-                            if ra < rb:
-                                parent[rb] = ra
-                            else:
-                                parent[ra] = rb
-                    c2 += 1
-        for i in range(n):
-            parent[i] = find(parent, i)
-        return parent
-
-    _KERNEL = union_find
-    return union_find
