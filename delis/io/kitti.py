@@ -242,12 +242,13 @@ def velo_box_to_object(box: np.ndarray, calib: Calib, type_: str, score: float |
 
 
 def project_box_2d(corners_cam: np.ndarray, calib: Calib,
-                   image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> tuple[float, float, float, float]:
-    """2D box (x1, y1, x2, y2) of camera-frame points (8, 3), clipped to the image.
+                   image_size: tuple[int, int] | None = KITTI_IMAGE_SIZE) -> tuple[float, float, float, float]:
+    """2D box (x1, y1, x2, y2) of a 3D box's camera-frame corners (8, 3), clipped to the image.
 
     Corners behind the image plane are clipped against z = 0.1 m along the box edges first,
     so a box that straddles the camera projects correctly. Returns (0, 0, 0, 0) when nothing
-    is in front of the camera or the box falls outside the image.
+    is in front of the camera or the box falls outside the image. ``image_size=None`` gives the
+    unclipped projection (for truncation: the share of it outside the image).
     """
     c = np.asarray(corners_cam, dtype=np.float64)
     near = 0.1
@@ -262,6 +263,10 @@ def project_box_2d(corners_cam: np.ndarray, calib: Calib,
                 t = (near - c[a, 2]) / (c[b, 2] - c[a, 2])
                 pts.append((c[a] + t * (c[b] - c[a]))[None])
     uv, _ = calib.cam_to_image(np.concatenate(pts))
+    if image_size is None:
+        x1, y1 = uv.min(0)
+        x2, y2 = uv.max(0)
+        return (float(x1), float(y1), float(x2), float(y2))
     W, H = image_size
     x1, y1 = np.clip(uv.min(0), 0, [W - 1, H - 1])
     x2, y2 = np.clip(uv.max(0), 0, [W - 1, H - 1])

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, OutputExistsError
-from ..io.kitti import KITTI_IMAGE_SIZE, Calib, KittiObject, format_label, velo_box_to_object
+from ..geometry import box_corners
+from ..io.kitti import KITTI_IMAGE_SIZE, Calib, KittiObject, format_label, project_box_2d, velo_box_to_object
 from .config import SceneConfig, SensorConfig
 from .raycast import CastResult, cast
 from .scene import Scene, generate_scene
@@ -42,26 +43,6 @@ KITTI_TR_VELO_TO_CAM = np.array([[7.533745e-03, -9.999714e-01, -6.166020e-04, -4
 
 def kitti_calib() -> Calib:
     return Calib(KITTI_P2.copy(), KITTI_R0_RECT.copy(), KITTI_TR_VELO_TO_CAM.copy())
-
-
-def _unclipped_box_2d(box: np.ndarray, calib: Calib) -> tuple[float, float, float, float] | None:
-    """2D box of a Velodyne box's corners through P2 without clipping to the image (corners
-    behind the camera clipped against z = 0.1 m along the box edges); None when wholly behind."""
-    from ..geometry import box_corners
-
-    c = calib.velo_to_cam(box_corners(box[None])[0])
-    near = 0.1
-    front = c[:, 2] > near
-    if not front.any():
-        return None
-    pts = [c[front]]
-    edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
-    for a, b in edges:
-        if front[a] != front[b]:
-            t = (near - c[a, 2]) / (c[b, 2] - c[a, 2])
-            pts.append((c[a] + t * (c[b] - c[a]))[None])
-    uv, _ = calib.cam_to_image(np.concatenate(pts))
-    return float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max())
 
 
 def occlusion_level(visible_fraction: float) -> int:
@@ -103,7 +84,8 @@ def make_labels(scene: Scene, res: CastResult, calib: Calib, cfg: SceneConfig = 
         x1, y1, x2, y2 = obj.bbox
         if x2 <= x1 or y2 <= y1:
             continue  # outside the camera image: KITTI labels only what the camera sees
-        full = _unclipped_box_2d(o.box, calib)
+        full = project_box_2d(calib.velo_to_cam(box_corners(o.box[None])[0]), calib, image_size=None)
+        full = None if full == (0.0, 0.0, 0.0, 0.0) else full
         area = (x2 - x1) * (y2 - y1)
         full_area = (full[2] - full[0]) * (full[3] - full[1]) if full else area
         trunc = float(np.clip(1.0 - area / max(full_area, 1e-9), 0.0, 1.0))
