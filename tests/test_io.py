@@ -219,3 +219,14 @@ def test_help_lists_the_defaults():
     res = CliRunner().invoke(cli, ["segment", "--help"])
     assert res.exit_code == 0
     assert "--radius FLOAT" in res.output and "default: 0.35" in res.output
+
+
+def test_a_scan_on_standard_input(tmp_path):
+    pts = synthetic_scan()
+    p = subprocess.run([sys.executable, "-m", "delis", "segment", "-", "--out", str(tmp_path / "o")],
+                       input=pts.tobytes(), capture_output=True)
+    assert p.returncode == 0, p.stderr
+    assert len(p.stdout.decode().splitlines()) == 3
+    assert np.load(tmp_path / "o" / "stdin.npz")["labels"].shape == (len(pts),)
+    p = subprocess.run([sys.executable, "-m", "delis", "segment", "-"], input=b"\0" * 20, capture_output=True)
+    assert p.returncode != 0 and b"<stdin>: size 20 bytes is not a multiple of 16" in p.stderr

@@ -41,12 +41,22 @@ def read_velodyne(path: str | os.PathLike) -> np.ndarray:
         size = os.path.getsize(path)
     except OSError as e:
         raise InputError(f"cannot read scan: {e.strerror}", path) from None
+    check_scan_size(size, path)
+    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+
+
+def parse_velodyne(data: bytes, path: str = "<stdin>") -> np.ndarray:
+    """A Velodyne scan from bytes (e.g. standard input): (N, 4) float32, checked as a file is."""
+    check_scan_size(len(data), path)
+    return np.frombuffer(data, dtype=np.float32).reshape(-1, 4).copy()
+
+
+def check_scan_size(size: int, path: str) -> None:
     if size % 16:
         raise InputError(f"size {size} bytes is not a multiple of 16 (4 float32 per point); "
                          "not a KITTI Velodyne scan, or truncated", path)
     if size == 0:
         raise InputError("empty scan (0 points)", path)
-    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
 
 
 def drop_non_finite(points: np.ndarray, path: str | None = None) -> tuple[np.ndarray, int]:

@@ -12,7 +12,8 @@ Input kinds (:func:`open_inputs` tells them apart):
 - a KITTI raw drive ``YYYY_MM_DD/YYYY_MM_DD_drive_NNNN_sync`` (pykitti; ``tracklet_labels.xml``
   gives the boxes, see :mod:`delis.io.raw`);
 - an odometry / SemanticKITTI sequence ``sequences/XX`` (``velodyne/``, optional ``labels/``
-  and ``calib.txt``), see :mod:`delis.io.semantic`.
+  and ``calib.txt``), see :mod:`delis.io.semantic`;
+- ``-``: one scan on standard input (frame id ``stdin``).
 """
 
 from __future__ import annotations
@@ -138,6 +139,27 @@ def _attach_object_gt(scan: Scan, root: Path, frame: str) -> None:
         scan.semantic, scan.instance = read_point_labels(str(pl_path), len(scan.points))
 
 
+class StdinScan(Dataset):
+    """One scan read from standard input (``-``), frame id ``stdin``: ``cat x.bin | delis segment -``."""
+
+    kind = "standard input"
+
+    def __init__(self, stream=None):
+        import sys
+
+        self.root = "-"
+        self.frames = ["stdin"]
+        self._stream = stream if stream is not None else sys.stdin.buffer
+
+    def path_of(self, i: int) -> str:
+        return "<stdin>"
+
+    def __getitem__(self, i: int) -> Scan:
+        from .kitti import parse_velodyne
+
+        return Scan("stdin", "<stdin>", parse_velodyne(self._stream.read()))
+
+
 class KittiObjectRoot(Dataset):
     """A KITTI object folder: ``velodyne/NNNNNN.bin``, ``calib/``, optional ``label_2/`` and ``labels/``."""
 
@@ -165,6 +187,8 @@ def is_object_root(p: Path) -> bool:
 
 def open_input(spec: str) -> Dataset:
     """One input argument -> one dataset. Raises :class:`InputError` when nothing is found."""
+    if spec == "-":
+        return StdinScan()
     p = Path(spec)
     if any(ch in spec for ch in "*?[") and not p.exists():
         paths = sorted(glob.glob(spec))
