@@ -60,29 +60,60 @@ def resample_indices(n: int, cfg: SampleConfig, rng: np.random.Generator,
     return np.concatenate([rng.permutation(n), rng.integers(0, n, size=k - n)])
 
 
+def _centred(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points)[..., :3]
+    if p.dtype != np.float32:
+        p = p.astype(np.float32)
+    return p - p.mean(axis=-2, keepdims=True, dtype=np.float64).astype(np.float32)
+
+
+def _radius(c: np.ndarray) -> np.ndarray:
+    """Largest distance from the mean: (..., k, 3) centred -> (...,)."""
+    return np.sqrt(np.einsum("...i,...i->...", c, c).max(axis=-1))
+
+
 def normalize(points: np.ndarray) -> np.ndarray:
-    """Centre (k, 3) points on their mean and scale them into the unit sphere. float32."""
-    p = np.asarray(points, dtype=np.float64)[..., :3]
-    c = p - p.mean(axis=-2, keepdims=True)
-    r = np.sqrt((c ** 2).sum(-1)).max(axis=-1, keepdims=True)[..., None]
-    return (c / np.maximum(r, 1e-6)).astype(np.float32)
+    """Centre (k, 3) points on their mean and scale them into the unit sphere. float32.
+
+    Also works on a stack (..., k, 3); computed in float32 (the mean in float64).
+    """
+    c = _centred(points)
+    r = _radius(c)[..., None, None]
+    return c / np.maximum(r, np.float32(1e-6))
+
+
+def _features(c: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
+    xy = c[..., :2]
+    n = max(c.shape[-2], 1)
+    # the 2x2 BEV covariance [[a, b], [b, d]] and its principal axis in closed form
+    # (the same axes np.linalg.eigh finds, without a LAPACK call per cluster)
+    a = np.einsum("...n,...n->...", xy[..., 0], xy[..., 0]) / n
+    d = np.einsum("...n,...n->...", xy[..., 1], xy[..., 1]) / n
+    b = np.einsum("...n,...n->...", xy[..., 0], xy[..., 1]) / n
+    theta = 0.5 * np.arctan2(2 * b, a - d)
+    cs, sn = np.cos(theta)[..., None], np.sin(theta)[..., None]
+    major = xy[..., 0] * cs + xy[..., 1] * sn
+    minor = xy[..., 1] * cs - xy[..., 0] * sn
+    length = major.max(-1) - major.min(-1)
+    width = minor.max(-1) - minor.min(-1)
+    height = c[..., 2].max(-1) - c[..., 2].min(-1)
+    return np.stack([length, width, height, _radius(c) if r is None else r], axis=-1).astype(np.float32)
 
 
 def shape_features(points: np.ndarray) -> np.ndarray:
     """Absolute size of clusters in metres: (..., k, 3) -> (..., 4) float32.
 
     ``[length, width, height, radius]``: the BEV extents along and across the principal
-    axis (length >= width), the z extent, and the largest distance from the mean.
-    Rotation about z does not change them.
+    axis (the eigenvector of the largest eigenvalue of the BEV covariance), the z extent,
+    and the largest distance from the mean. Rotation about z does not change them.
     """
-    p = np.asarray(points, dtype=np.float64)[..., :3]
-    c = p - p.mean(axis=-2, keepdims=True)
-    xy = c[..., :2]
-    cov = np.einsum("...ni,...nj->...ij", xy, xy) / max(p.shape[-2], 1)
-    _, evecs = np.linalg.eigh(cov)
-    proj = np.einsum("...ni,...ij->...nj", xy, evecs)
-    ext = proj.max(-2) - proj.min(-2)
-    length, width = ext[..., 1], ext[..., 0]
-    height = c[..., 2].max(-1) - c[..., 2].min(-1)
-    radius = np.sqrt((c ** 2).sum(-1)).max(-1)
-    return np.stack([length, width, height, radius], axis=-1).astype(np.float32)
+    return _features(_centred(points))
+
+
+def normalize_with_features(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(normalize(points), shape_features(points))`` sharing one centring pass:
+    (..., k, 3) -> ((..., k, 3) float32, (..., 4) float32)."""
+    c = _centred(points)
+    r = _radius(c)
+    return c / np.maximum(r, np.float32(1e-6))[..., None, None], _features(c, r)
+

@@ -4,8 +4,10 @@
     python scripts/bench_classify.py --clusters 50 --threads 2
     python scripts/bench_classify.py --widths 0.125 0.25 0.5 1   # untrained models of other sizes
 
-Times ``Classifier.predict_raw`` (normalisation + extent features + network, eval mode,
-inference_mode, batch norms folded into the linear layers) and the network alone; prints the
+Times ``Classifier.predict_raw`` (normalisation + extent features + network through
+:class:`delis.model.fast.FastPointNet`: batch norms folded, bias/ReLU after the max-pool, transforms
+folded into the next layer, chunks of 16 clusters), the fast network alone and the torch module
+itself (``PointNet.eval()`` under inference_mode, for comparison); prints the
 median and the 10th/90th percentiles over --repeats runs after --warmup runs, as JSON.
 The clusters are real ones from the thesis validation set when ../shared is there.
 """
@@ -59,6 +61,7 @@ def main(argv=None) -> int:
 
     from delis.model.classify import Classifier
     from delis.model.data import inputs_from_raw
+    from delis.model.fast import FastPointNet
     from delis.model.pointnet import PointNet, PointNetConfig, count_parameters
 
     torch.set_num_threads(args.threads)
@@ -72,16 +75,20 @@ def main(argv=None) -> int:
         with torch.inference_mode():
             m(xt, et)
 
+    fast = FastPointNet(clf.model)
+
     r = {"model": clf.path, "parameters": count_parameters(clf.model), "config": clf.model.cfg.to_dict(),
          "predict_raw": timeit(lambda: clf.predict_raw(raw), args.warmup, args.repeats),
-         "network_only": timeit(lambda: net(clf.model), args.warmup, args.repeats)}
+         "network_only": timeit(lambda: fast(xt, et), args.warmup, args.repeats),
+         "torch_module": timeit(lambda: net(clf.model), args.warmup, args.repeats)}
     out["results"].append(r)
     for w in args.widths or []:
-        for it, ft in ((True, True), (False, False)):
-            m = PointNet(PointNetConfig(width=w, input_tnet=it, feature_tnet=ft)).fuse_for_inference()
-            out["results"].append({"model": f"untrained width {w}, T-nets {it}/{ft}",
+        for it, ft, tw in ((True, True, None), (True, True, w / 2), (False, False, None)):
+            m = PointNet(PointNetConfig(width=w, input_tnet=it, feature_tnet=ft, tnet_width=tw)).eval()
+            fm = FastPointNet(m)
+            out["results"].append({"model": f"untrained width {w}, T-nets {it}/{ft}, T-net width {tw or w}",
                                    "parameters": count_parameters(m),
-                                   "network_only": timeit(lambda: net(m), args.warmup, args.repeats)})
+                                   "network_only": timeit(lambda: fm(xt, et), args.warmup, args.repeats)})
     import os
     out["cpu"] = {"nproc": os.cpu_count(), "loadavg_1min": round(os.getloadavg()[0], 2)}
     print(json.dumps(out, indent=1))

@@ -104,3 +104,20 @@ def test_checkpoint_round_trip_and_refusals(tmp_path):
     torch.save(ck, other)
     with pytest.raises(ModelError, match="do not fit"):
         load_checkpoint(other)
+
+
+@pytest.mark.parametrize("kw", [{}, {"input_tnet": False, "feature_tnet": False},
+                                {"feature_tnet": False}, {"tnet_width": 0.0625}])
+def test_fast_inference_gives_the_same_logits(kw):
+    from delis.model.fast import FastPointNet
+
+    m = _model(**kw)
+    g = torch.Generator().manual_seed(2)
+    x, e = torch.randn(37, 128, 3, generator=g), torch.rand(37, 4, generator=g) * 4
+    with torch.no_grad():
+        a, _ = m(x, e)
+    fast = FastPointNet(m, chunk=8)  # 37 clusters: 4 full chunks and a partial one
+    b = fast(x, e)
+    assert b.shape == (37, len(CLASSES))
+    assert torch.allclose(a, b, atol=1e-4), float((a - b).abs().max())
+    assert fast(x[:0], e[:0]).shape == (0, len(CLASSES))

@@ -139,3 +139,29 @@ def test_background_clusters_are_the_segments_outside_every_gt_box():
     assert [CLASSES[i] for i in cs.labels] == ["Car", "Misc", "Misc"]
     centres = sorted(tuple(np.round(p[:, :2].mean(0))) for p in cs.points[1:])
     assert centres == [(-10.0, 6.0), (12.0, -4.0)]
+
+
+def test_shape_features_match_an_eigh_reference_and_normalize():
+    from delis.sample import normalize, normalize_with_features, shape_features
+
+    rng = np.random.default_rng(3)
+    yaw = rng.uniform(-np.pi, np.pi, 20)
+    pts = rng.uniform(-1, 1, (20, 128, 3)) * [2.0, 0.8, 0.7]
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    pts[..., 0], pts[..., 1] = c * pts[..., 0] - s * pts[..., 1], s * pts[..., 0] + c * pts[..., 1]
+    pts = (pts + [10.0, -3.0, -1.0]).astype(np.float32)
+    # reference: float64, numpy eigh of the BEV covariance
+    p = pts.astype(np.float64)
+    cc = p - p.mean(1, keepdims=True)
+    _, ev = np.linalg.eigh(np.einsum("kni,knj->kij", cc[..., :2], cc[..., :2]) / 128)
+    proj = np.einsum("kni,kij->knj", cc[..., :2], ev)
+    ext = proj.max(1) - proj.min(1)
+    ref = np.stack([ext[:, 1], ext[:, 0], np.ptp(cc[..., 2], 1), np.linalg.norm(cc, axis=2).max(1)], 1)
+    f = shape_features(pts)
+    assert f.dtype == np.float32 and f.shape == (20, 4)
+    assert np.allclose(f, ref, atol=1e-4)
+    assert np.all(f[:, 0] > 3.0) and np.all(f[:, 1] < 1.7)  # length ~4 m, width ~1.6 m, whatever the yaw
+    x, f2 = normalize_with_features(pts)
+    assert np.array_equal(f2, f) and np.array_equal(x, normalize(pts))
+    assert np.allclose(np.linalg.norm(x, axis=2).max(1), 1.0, atol=1e-5)
+    assert np.allclose(x.mean(1), 0.0, atol=1e-5) and x.dtype == np.float32

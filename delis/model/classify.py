@@ -18,11 +18,14 @@ from .data import CLASSES, inputs_from_raw
 class Classifier:
     """A loaded model. ``Classifier(path=None, threads=None)``; path None = the bundled model.
 
-    Attributes: classes (tuple of names, in the model's order), n_points, path, meta.
+    Attributes: classes (tuple of names, in the model's order), n_points, path, meta,
+    model (the :class:`PointNet`, eval mode). With ``fast=True`` (default) predictions go
+    through :class:`delis.model.fast.FastPointNet` (batch norms folded, same logits to
+    float32 rounding, about 1.5x faster on one core); ``fast=False`` runs the module itself.
     """
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None,
-                 fuse: bool = True):
+                 fast: bool = True):
         import torch
 
         from .checkpoint import load_checkpoint
@@ -31,7 +34,17 @@ class Classifier:
             torch.set_num_threads(threads)
         self.path = os.fspath(path) if path is not None else str(BUNDLED_MODEL)
         model, ckpt = load_checkpoint(self.path)
-        self.model = model.fuse_for_inference() if fuse else model.eval()
+        self.model = model.eval()
+        if fast:
+            from .fast import FastPointNet
+
+            self._net = FastPointNet(self.model)
+        else:
+            def _net(x, e):
+                with torch.inference_mode():
+                    return self.model(x, e)[0]
+
+            self._net = _net
         self.classes = tuple(ckpt["classes"])
         self.n_points = int(ckpt["n_points"])
         self.meta = ckpt.get("meta", {})
@@ -47,9 +60,8 @@ class Classifier:
             for s in range(0, len(points), batch):
                 x = torch.from_numpy(np.ascontiguousarray(points[s:s + batch], dtype=np.float32))
                 e = torch.from_numpy(np.ascontiguousarray(extent[s:s + batch], dtype=np.float32))
-                logits, _ = self.model(x, e)
-                out.append(torch.softmax(logits, 1).numpy())
-        return np.concatenate(out).astype(np.float32)
+                out.append(torch.softmax(self._net(x, e), 1).numpy())
+        return np.concatenate(out) if len(out) > 1 else out[0]
 
     def predict_raw(self, raw_points: np.ndarray) -> np.ndarray:
         """Class probabilities (K, C) for resampled clusters in metres (K, n, 3)."""

@@ -19,6 +19,8 @@ class PointNetConfig:
     extent_features: concatenate the 4 absolute-size features after pooling.
     dropout: dropout probability in the classifier head (the paper's keep ratio 0.7 -> 0.3).
     reg_weight: weight of the feature-transform regulariser (0.001 in the paper).
+    tnet_width: channel multiplier of the two T-nets (None = ``width``); the T-nets see every
+        point, so at a small ``width`` they cost as much as the rest of the network together.
     """
 
     n_classes: int = 4
@@ -28,6 +30,7 @@ class PointNetConfig:
     extent_features: bool = True
     dropout: float = 0.3
     reg_weight: float = 0.001
+    tnet_width: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..sample import SampleConfig, normalize, resample_indices, shape_features
+from ..sample import SampleConfig, normalize_with_features, resample_indices
 
 CLASSES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist", "Misc")
 """Our class order: the index is the class id everywhere in delis."""
@@ -317,7 +317,7 @@ def inputs_from_raw(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     raw = np.asarray(raw, dtype=np.float32)
     if len(raw) == 0:
         return np.zeros((0,) + raw.shape[1:], np.float32), np.zeros((0, 4), np.float32)
-    return normalize(raw), shape_features(raw)
+    return normalize_with_features(raw)
 
 
 def load_data(specs, background: bool = False, pipeline_cfg=None, margin: float = 0.2,

@@ -13,7 +13,7 @@ Architecture (channel counts at ``width = 1``; every count is multiplied by ``wi
       -> FC 512 -> BN -> ReLU -> dropout -> FC 256 -> BN -> ReLU -> dropout -> FC n_classes
 
 The feature-transform regulariser is ``reg_weight * ||I - A A^T||_F^2`` (mean over the batch),
-returned by :meth:`PointNet.forward` next to the logits. Each T-net can be switched off.
+returned by :meth:`PointNet.forward` next to the logits. Each T-net can be switched off, and its width set apart (``tnet_width``).
 
 The extent features exist because :func:`delis.sample.normalize` scales every cluster into
 the unit sphere, which throws away the absolute size that tells a pedestrian from a car.
@@ -97,10 +97,11 @@ class PointNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         w = cfg.width
+        tw = cfg.tnet_width if cfg.tnet_width is not None else w
         c64, c128, c1024 = _c(64, w), _c(128, w), _c(1024, w)
-        self.input_tnet = TNet(3, w) if cfg.input_tnet else None
+        self.input_tnet = TNet(3, tw) if cfg.input_tnet else None
         self.mlp1 = SharedMLP([3, c64, c64])
-        self.feature_tnet = TNet(c64, w) if cfg.feature_tnet else None
+        self.feature_tnet = TNet(c64, tw) if cfg.feature_tnet else None
         self.mlp2 = SharedMLP([c64, c128, c1024])
         n_in = c1024 + (N_EXTENT if cfg.extent_features else 0)
         self.head = nn.Sequential(*_head([n_in, _c(512, w), _c(256, w)], cfg.dropout),
