@@ -154,3 +154,47 @@ def test_the_cli_starts_without_torch():
     code = "import sys, delis.cli; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_boxes_are_completed_by_class():
+    from delis.clusters import Segments
+    from delis.geometry import CLASS_SIZE_PRIORS
+    from delis.model.classify import Classifier, classify_segments
+
+    rng = np.random.default_rng(0)
+    K = 6
+    raw = rng.normal(size=(K, 128, 3)) * [0.3, 0.2, 0.4] + np.array([[8 + 2 * k, 1.0, -1.0] for k in range(K)])[:, None]
+    raw = raw.astype(np.float32)
+    fitted = np.array([[8 + 2 * k, 1.0, -1.0, 0.5, 0.4, 1.0, 0.0] for k in range(K)], np.float32)
+    segs = Segments(labels=np.zeros(0, np.int32), centroids=raw.mean(1), n_points=np.full(K, 128, np.int32),
+                    boxes=fitted.copy(), raw_points=raw, points=raw, frame="x")
+    clf = Classifier(threads=1)  # the bundled model: these 0.6 x 0.4 x 1.6 m blobs look like pedestrians
+    classify_segments(segs, clf, complete=False)
+    assert np.array_equal(segs.boxes, fitted)
+    classify_segments(segs, clf)
+    names = [str(segs.class_names[i]) for i in segs.class_ids]
+    for k, n in enumerate(names):
+        if n in CLASS_SIZE_PRIORS:  # grown to at least the prior, never shrunk
+            assert np.all(segs.boxes[k, 3:6] >= np.array(CLASS_SIZE_PRIORS[n]) - 1e-5)
+            assert np.linalg.norm(segs.boxes[k, :2]) >= np.linalg.norm(fitted[k, :2]) - 1e-5  # away from the sensor
+        else:
+            assert np.array_equal(segs.boxes[k], fitted[k])
+    if hasattr(segs, "fitted_boxes"):
+        assert np.array_equal(segs.fitted_boxes, fitted)
+        classify_segments(segs, clf)  # completing twice starts from the fitted boxes again
+        assert np.array_equal(segs.fitted_boxes, fitted)
+    assert any(n in CLASS_SIZE_PRIORS for n in names), names  # something was completed
+
+
+def test_min_score_filters_the_kitti_txt_not_the_npz(tmp_path, tiny_model):
+    root = write_object_root(tmp_path / "obj", {"000007": synthetic_scan(0)}, CALIB_TEXT)
+    runner = CliRunner()
+    base = ["run", str(root), "--model", tiny_model, "--no-jsonl"]
+    assert runner.invoke(cli, base + ["--out", str(tmp_path / "all")]).exit_code == 0
+    r = runner.invoke(cli, base + ["--out", str(tmp_path / "hi"), "--min-score", "1.0"])
+    assert r.exit_code == 0, r.output
+    z_all, z_hi = np.load(tmp_path / "all" / "000007.npz"), np.load(tmp_path / "hi" / "000007.npz")
+    assert np.array_equal(z_all["class_ids"], z_hi["class_ids"])  # the npz keeps every cluster
+    assert (tmp_path / "all" / "000007.txt").read_text().strip()
+    assert (tmp_path / "hi" / "000007.txt").read_text().strip() == ""  # no softmax score reaches 1.0
+    assert runner.invoke(cli, base + ["--out", str(tmp_path / "x"), "--min-score", "2"]).exit_code != 0

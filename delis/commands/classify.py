@@ -42,11 +42,17 @@ def _is_cluster_file(path: str) -> bool:
 @click.option("--jsonl/--no-jsonl", default=None, help="JSON Lines on stdout, one object per cluster "
                                                        "[default: on, off with --report].")
 @click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
+@click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
+              help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
+                   "(the npz keeps the fitted boxes as fitted_boxes), or keep the boxes fitted to the points.")
+@click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
 @click.option("--overwrite", is_flag=True, help="Replace outputs that already exist.")
 @click.option("--skip-existing", is_flag=True, help="Skip inputs whose output already exists.")
 @click.option("--keep-going", is_flag=True, help="On a bad input, report it and go on; exit 1 at the end.")
-def command(inputs, out, model_path, report, jsonl, threads, seed, overwrite, skip_existing, keep_going):
+def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, min_score, seed, overwrite,
+            skip_existing, keep_going):
     """Classify clusters as Car, Pedestrian, Cyclist or Misc with the PointNet model.
 
     SEGMENTS are the <frame>.npz files of `delis segment --out`. A pre-cut cluster file
@@ -110,9 +116,9 @@ def command(inputs, out, model_path, report, jsonl, threads, seed, overwrite, sk
         segs = read_segments(p)
         if os.path.abspath(p) in [os.path.abspath(o) for o in outputs(p)]:
             raise click.UsageError(f"{p}: --out would overwrite the input; choose another directory")
-        classify_segments(segs, clf)
+        classify_segments(segs, clf, complete=complete_boxes)
         if out:
-            write_classified(segs, out, overwrite=overwrite)
+            write_classified(segs, out, overwrite=overwrite, min_score=min_score)
         if jsonl:
             write_jsonl(cluster_records(segs), sys.stdout)
             sys.stdout.flush()

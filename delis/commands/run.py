@@ -21,9 +21,15 @@ from ._common import Batch, batch_options, item_name, pipeline_config, scan_item
 @click.option("--jsonl/--no-jsonl", default=True, show_default=True,
               help="One JSON object per cluster (with class and score) on stdout.")
 @click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
+@click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
+              help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
+                   "(the npz keeps the fitted boxes as fitted_boxes), or keep the boxes fitted to the points.")
+@click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @segment_options
 @batch_options
-def command(inputs, out, model_path, jsonl, threads, overwrite, skip_existing, keep_going, **opts):
+def command(inputs, out, model_path, jsonl, threads, complete_boxes, min_score, overwrite, skip_existing,
+            keep_going, **opts):
     """Find and name the objects in scans: segment, then classify every cluster.
 
     INPUT is a .bin, a glob, a directory of scans, a KITTI object root (velodyne/ calib/
@@ -54,9 +60,9 @@ def command(inputs, out, model_path, jsonl, threads, overwrite, skip_existing, k
     def work(item):
         ds, i = item
         segs = segment_scan(ds[i], cfg)
-        classify_segments(segs, clf)
+        classify_segments(segs, clf, complete=complete_boxes)
         if out:
-            write_classified(segs, out, overwrite=overwrite)
+            write_classified(segs, out, overwrite=overwrite, min_score=min_score)
         if jsonl:
             write_jsonl(cluster_records(segs), sys.stdout)
             sys.stdout.flush()

@@ -130,13 +130,25 @@ def format_report(fig: dict) -> str:
 
 # --- segments ---------------------------------------------------------------------------------
 
-def classify_segments(segments, clf: Classifier):
+def _has_field(obj, name: str) -> bool:
+    import dataclasses
+
+    return dataclasses.is_dataclass(obj) and name in {f.name for f in dataclasses.fields(obj)}
+
+
+def classify_segments(segments, clf: Classifier, complete: bool = True):
     """Fill ``class_names`` (C,), ``class_ids`` (K,) int32, ``scores`` (K,) float32 and
     ``class_scores`` (K, C) float32 of a :class:`delis.clusters.Segments` (in place; returned).
 
     The classifier sees ``raw_points`` (metres): normalised for the network, with their
     extents as the size features. Resampled clusters of another size than the model's
     ``n_points`` are resampled again.
+
+    complete: grow the boxes of clusters called Car, Pedestrian or Cyclist to their class's
+    typical size away from the sensor (:func:`delis.geometry.complete_boxes`; the LiDAR sees
+    the near faces only). ``boxes`` then holds the completed boxes and ``fitted_boxes`` (K, 7)
+    the boxes fitted to the points (where the Segments type has that field). Boxes that were
+    completed before (``fitted_boxes`` set) are completed again from the fitted ones.
     """
     raw = np.asarray(segments.raw_points, dtype=np.float32)
     if len(raw) and raw.shape[1] != clf.n_points:
@@ -147,12 +159,24 @@ def classify_segments(segments, clf: Classifier):
     segments.class_scores = probs.astype(np.float32)
     segments.class_ids = (probs.argmax(1) if len(probs) else np.zeros(0)).astype(np.int32)
     segments.scores = (probs.max(1) if len(probs) else np.zeros(0)).astype(np.float32)
+    if complete:
+        from ..geometry import complete_boxes
+
+        keep_fitted = _has_field(segments, "fitted_boxes")
+        fitted = getattr(segments, "fitted_boxes", None) if keep_fitted else None
+        if fitted is None:
+            fitted = np.asarray(segments.boxes, np.float32).reshape(-1, 7).copy()
+        names = [str(segments.class_names[i]) for i in segments.class_ids]
+        segments.boxes = complete_boxes(fitted, names).astype(np.float32).reshape(-1, 7)
+        if keep_fitted:
+            segments.fitted_boxes = fitted
     return segments
 
 
-def kitti_objects(segments) -> list:
+def kitti_objects(segments, min_score: float = 0.0) -> list:
     """KITTI label objects (camera frame, score in the 16th column) for classified segments
-    with a calib; boxes wholly behind the camera or outside the image are dropped."""
+    with a calib; boxes wholly behind the camera or outside the image are dropped, and so
+    are clusters whose score is below ``min_score`` (the npz keeps every cluster)."""
     from ..io.kitti import velo_box_to_object
 
     calib = segments.calib
@@ -160,6 +184,8 @@ def kitti_objects(segments) -> list:
         return []
     out = []
     for k in range(len(segments)):
+        if float(segments.scores[k]) < min_score:
+            continue
         obj = velo_box_to_object(np.asarray(segments.boxes[k], np.float64), calib,
                                  str(segments.class_names[segments.class_ids[k]]), float(segments.scores[k]))
         x1, y1, x2, y2 = obj.bbox
@@ -169,8 +195,9 @@ def kitti_objects(segments) -> list:
     return out
 
 
-def write_classified(segments, out_dir: str, overwrite: bool = False) -> list[str]:
-    """Write ``<out>/<frame>.npz`` and, with a calib, ``<out>/<frame>.txt`` (atomic). -> paths."""
+def write_classified(segments, out_dir: str, overwrite: bool = False, min_score: float = 0.0) -> list[str]:
+    """Write ``<out>/<frame>.npz`` (every cluster) and, with a calib, ``<out>/<frame>.txt``
+    (clusters scoring at least ``min_score``), atomically. -> paths."""
     from ..io.kitti import format_label
     from ..io.writers import atomic_write, write_segments
 
@@ -179,7 +206,7 @@ def write_classified(segments, out_dir: str, overwrite: bool = False) -> list[st
     paths = [npz]
     if segments.calib is not None:
         txt = os.path.join(out_dir, f"{segments.frame}.txt")
-        text = format_label(kitti_objects(segments))
+        text = format_label(kitti_objects(segments, min_score))
         atomic_write(txt, lambda f: f.write(text), overwrite=overwrite, mode="w")
         paths.append(txt)
     return paths
