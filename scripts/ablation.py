@@ -76,6 +76,7 @@ def pointnet_run(train, val, tests: dict, args, **model_kw) -> dict:
     from delis.model.pointnet import PointNetConfig, count_parameters
     from delis.model.train import TrainConfig, train_model
 
+    model_kw.setdefault("tnet_width", args.tnet_width)
     cfg = PointNetConfig(n_classes=len(CLASSES), width=args.width, **model_kw)
     t = time.time()
     model, hist = train_model(train, val, cfg, TrainConfig(epochs=args.epochs, patience=args.patience,
@@ -100,7 +101,8 @@ def short(fig: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--only", nargs="*", default=["hgb", "tnets", "extent", "sim", "kitti"])
-    ap.add_argument("--width", type=float, default=0.25)
+    ap.add_argument("--width", type=float, default=0.125)
+    ap.add_argument("--tnet-width", type=float, default=0.0625, help="T-net channel multiplier (the bundled model's)")
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--patience", type=int, default=6)
     ap.add_argument("--threads", type=int, default=1)
@@ -109,6 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-dir", default="/tmp/delis_bundled_sim")
     ap.add_argument("--cache", default="/tmp/delis_bundled_cache")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--max-background", type=int, default=30, help="background segments per frame (Misc)")
     args = ap.parse_args(argv)
 
     from delis.model.data import ClusterSet, load_cluster_file
@@ -116,13 +119,13 @@ def main(argv=None) -> int:
     thesis_tr = load_cluster_file(tb.THESIS / "train.npz")
     thesis_va = load_cluster_file(tb.THESIS / "val.npz")
     need_more = bool({"sim", "kitti"} & set(args.only))
-    sets = tb.source_sets(Path(args.cache), tb.ensure_sim(Path(args.sim_dir)) if need_more else None) \
-        if need_more else {}
+    sets = tb.source_sets(Path(args.cache), tb.ensure_sim(Path(args.sim_dir)) if need_more else None,
+                          max_background=args.max_background) if need_more else {}
     kitti = sets.get("kitti", ClusterSet())
     kitti_gt = kitti.subset(np.flatnonzero(kitti.kinds == "gt")) if len(kitti) else ClusterSet()
     kitti_bg = kitti.subset(np.flatnonzero(kitti.kinds == "background")) if len(kitti) else ClusterSet()
-    res = {"width": args.width, "epochs": args.epochs, "patience": args.patience, "seed": args.seed,
-           "threads": args.threads}
+    res = {"width": args.width, "tnet_width": args.tnet_width, "epochs": args.epochs, "patience": args.patience,
+           "seed": args.seed, "threads": args.threads, "max_background": args.max_background}
     tests = {"thesis_val": thesis_va}
 
     if "hgb" in args.only:

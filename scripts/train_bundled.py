@@ -53,8 +53,10 @@ def ensure_sim(sim_dir: Path, scenes: int = SIM_SCENES, seed: int = SIM_SEED) ->
     return sim_dir
 
 
-def source_sets(cache: Path, sim_dir: Path | None, kitti: bool = True, background: bool = True) -> dict:
-    """name -> ClusterSet for every training source, cached as npz in ``cache``."""
+def source_sets(cache: Path, sim_dir: Path | None, kitti: bool = True, background: bool = True,
+                max_background: int = 30) -> dict:
+    """name -> ClusterSet for every training source, cached as npz in ``cache``.
+    ``max_background``: background segments kept per frame (as Misc)."""
     from delis.model.data import ClusterSet, load_cluster_file, load_data
 
     cache.mkdir(parents=True, exist_ok=True)
@@ -65,12 +67,13 @@ def source_sets(cache: Path, sim_dir: Path | None, kitti: bool = True, backgroun
     if sim_dir is not None:
         specs.append(("sim", sim_dir))
     for name, root in specs:
-        f = cache / f"{name}{'_bg' if background else ''}.npz"
+        tag = ("_bg" + (str(max_background) if max_background != 30 else "")) if background else ""
+        f = cache / f"{name}{tag}.npz"
         if f.exists():
             out[name] = ClusterSet.load(f)
         else:
             t = time.time()
-            out[name] = load_data([str(root)], background=background, seed=0)
+            out[name] = load_data([str(root)], background=background, max_background=max_background, seed=0)
             out[name].save(f)
             log(f"{name}: {len(out[name])} objects from {root} in {time.time() - t:.0f} s")
     return out
@@ -102,6 +105,7 @@ def main(argv=None) -> int:
     ap.add_argument("--patience", type=int, default=12)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--max-background", type=int, default=30, help="background segments per frame (Misc)")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -117,7 +121,7 @@ def main(argv=None) -> int:
         return 2
     t0 = time.time()
     sim = None if args.no_sim else ensure_sim(Path(args.sim_dir))
-    sets = source_sets(Path(args.cache), sim, kitti=not args.no_kitti)
+    sets = source_sets(Path(args.cache), sim, kitti=not args.no_kitti, max_background=args.max_background)
     train = ClusterSet.concat(list(sets.values()))
     val = load_cluster_file(THESIS / "val.npz")
     log(f"training on {len(train)} objects {train.class_counts()}; validating on {len(val)}")
@@ -143,6 +147,7 @@ def main(argv=None) -> int:
     meta = {"script": "scripts/train_bundled.py", "data": data, "val": "shared/delis_clusters/val.npz",
             "val_figures": fig, "best_epoch": hist["best_epoch"], "epochs_run": hist["epochs_run"],
             "train_seconds": round(train_s, 1), "torch_threads": args.threads,
+            "max_background": args.max_background,
             "parameters": count_parameters(model), "train_config": hist["config"]}
     save_checkpoint(args.out, model, CLASSES, 128, meta=meta)
     summary = {"out": args.out, "size_bytes": os.path.getsize(args.out), "parameters": count_parameters(model),
