@@ -9,11 +9,12 @@ Data (all named in the checkpoint's meta and printed at the end):
 Model selection: early stopping on the thesis validation set ../shared/delis_clusters/val.npz
 (so the accuracy on that set is optimistic: it chose the epoch).
 
-The defaults (width 0.25, 50 epochs, patience 12, seed 1, 1 thread) made the bundled model:
-best epoch 36 of 48, 457 s of training on the 2 shared cores. With seed 0 and 40 epochs the
-same recipe gave 97.1% on the val set instead of 98.4%: the figure moves by about a point
-with the seed.
+The bundled model: ``--max-background 150`` with the other defaults (width 0.125, T-nets at
+width 0.0625, seed 1, 1 thread) and ``--epochs 80 --patience 15``: best epoch 59 of 74, 360 s of
+training on the 2 shared cores, 97.1% on the thesis val set (Car/Pedestrian/Cyclist 100%, Misc
+88.3%). With 30 background segments per frame (the default) and 80 epochs: 96.9%.
 
+    python scripts/train_bundled.py --max-background 150 --epochs 80 --patience 15   # the bundled model
     python scripts/train_bundled.py                 # writes delis/model/weights/delis_pointnet.pt
     python scripts/train_bundled.py --out /tmp/m.pt --no-kitti --epochs 10
 
