@@ -9,12 +9,11 @@ Data (all named in the checkpoint's meta and printed at the end):
 Model selection: early stopping on the thesis validation set ../shared/delis_clusters/val.npz
 (so the accuracy on that set is optimistic: it chose the epoch).
 
-The bundled model: ``--max-background 150`` with the other defaults (width 0.125, T-nets at
-width 0.0625, seed 1, 1 thread) and ``--epochs 80 --patience 15``: best epoch 59 of 74, 360 s of
+The defaults made the bundled model (150 background segments per frame, width 0.125, T-nets at
+width 0.0625, 80 epochs, patience 15, seed 1, 1 thread): best epoch 59 of 74, 360 s of
 training on the 2 shared cores, 97.1% on the thesis val set (Car/Pedestrian/Cyclist 100%, Misc
-88.3%). With 30 background segments per frame (the default) and 80 epochs: 96.9%.
+88.3%). With 30 background segments per frame and otherwise the same: 96.9%.
 
-    python scripts/train_bundled.py --max-background 150 --epochs 80 --patience 15   # the bundled model
     python scripts/train_bundled.py                 # writes delis/model/weights/delis_pointnet.pt
     python scripts/train_bundled.py --out /tmp/m.pt --no-kitti --epochs 10
 
@@ -102,11 +101,11 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=float, default=0.125)
     ap.add_argument("--tnet-width", type=float, default=0.0625,
                     help="channel multiplier of the two T-nets (kept narrow for CPU speed)")
-    ap.add_argument("--epochs", type=int, default=50)
-    ap.add_argument("--patience", type=int, default=12)
+    ap.add_argument("--epochs", type=int, default=80)
+    ap.add_argument("--patience", type=int, default=15)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--max-background", type=int, default=30, help="background segments per frame (Misc)")
+    ap.add_argument("--max-background", type=int, default=150, help="background segments per frame (Misc)")
     args = ap.parse_args(argv)
 
     import numpy as np
