@@ -44,7 +44,7 @@ def _is_cluster_file(path: str) -> bool:
 @click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
 @click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
               help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
-                   "(the npz keeps the fitted boxes as fitted_boxes), or keep the boxes fitted to the points.")
+                   "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")
 @click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
