@@ -232,23 +232,58 @@ def velo_box_to_object(box: np.ndarray, calib: Calib, type_: str, score: float |
                        image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> KittiObject:
     """A Velodyne box ``(7,)`` -> a KITTI label object in the camera frame.
 
-    The 2D box is the projection of the box's 8 corners through P2, clipped to the image
+    See :func:`velo_boxes_to_objects`, which does many at once.
+    """
+    return velo_boxes_to_objects(np.asarray(box, dtype=np.float64)[None], calib, [type_],
+                                 None if score is None else [score], image_size)[0]
+
+
+def velo_boxes_to_objects(boxes: np.ndarray, calib: Calib, types, scores=None,
+                          image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> list[KittiObject]:
+    """Velodyne boxes (M, 7) -> M KITTI label objects in the camera frame.
+
+    The 2D box is the projection of each box's 8 corners through P2, clipped to the image
     (width, height). Truncation and occlusion are unknown for a prediction and written as -1.
-    Alpha is ``rotation_y - atan2(x, z)`` of the box centre. A box wholly behind the camera
-    gets an empty 2D box (0 0 0 0); callers that write KITTI results should drop those.
+    Alpha is ``rotation_y - atan2(x, z)`` of the box's bottom centre. A box wholly behind the
+    camera gets an empty 2D box (0 0 0 0); callers that write KITTI results should drop those.
     """
     from ..geometry import box_corners
 
-    x, y, z, l, w, h, yaw = (float(v) for v in box)
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    if not len(b):
+        return []
     T = calib.velo_to_rect
-    bottom = calib.velo_to_cam(np.array([[x, y, z - h / 2]]))[0]
-    head = T[:3, :3] @ np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    ry = math.atan2(-head[2], head[0])
-    alpha = ry - math.atan2(bottom[0], bottom[2])
-    alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
-    corners = calib.velo_to_cam(box_corners(np.asarray(box, dtype=np.float64)[None])[0])
-    bbox = project_box_2d(corners, calib, image_size)
-    return KittiObject(type_, -1.0, -1, alpha, bbox, (h, w, l), tuple(bottom), ry, score)
+    bottom = calib.velo_to_cam(np.column_stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 5] / 2]))
+    head = np.column_stack([np.cos(b[:, 6]), np.sin(b[:, 6]), np.zeros(len(b))]) @ T[:3, :3].T
+    ry = np.arctan2(-head[:, 2], head[:, 0])
+    alpha = (ry - np.arctan2(bottom[:, 0], bottom[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+    corners = calib.velo_to_cam(box_corners(b).reshape(-1, 3)).reshape(-1, 8, 3)
+    # boxes wholly in front of the camera project in one go; the others corner by corner
+    front = (corners[:, :, 2] > _NEAR).all(1)
+    behind = (corners[:, :, 2] <= _NEAR).all(1)
+    uv, _ = calib.cam_to_image(corners[front].reshape(-1, 3))
+    uv = uv.reshape(-1, 8, 2)
+    W, H = image_size
+    lo = np.clip(uv.min(1), 0, [W - 1, H - 1])
+    hi = np.clip(uv.max(1), 0, [W - 1, H - 1])
+    fast = {int(k): j for j, k in enumerate(np.flatnonzero(front))}
+    out = []
+    for k in range(len(b)):
+        if k in fast:
+            (x1, y1), (x2, y2) = lo[fast[k]], hi[fast[k]]
+            bbox = (0.0, 0.0, 0.0, 0.0) if x2 <= x1 or y2 <= y1 else (float(x1), float(y1), float(x2), float(y2))
+        elif behind[k]:
+            bbox = (0.0, 0.0, 0.0, 0.0)
+        else:
+            bbox = project_box_2d(corners[k], calib, image_size)
+        out.append(KittiObject(str(types[k]), -1.0, -1, float(alpha[k]), bbox,
+                               (float(b[k, 5]), float(b[k, 4]), float(b[k, 3])),
+                               tuple(float(v) for v in bottom[k]), float(ry[k]),
+                               None if scores is None else float(scores[k])))
+    return out
+
+
+_NEAR = 0.1  # metres: corners nearer the camera plane than this are clipped along the box edges
 
 
 def project_box_2d(corners_cam: np.ndarray, calib: Calib,
@@ -261,7 +296,7 @@ def project_box_2d(corners_cam: np.ndarray, calib: Calib,
     unclipped projection (for truncation: the share of it outside the image).
     """
     c = np.asarray(corners_cam, dtype=np.float64)
-    near = 0.1
+    near = _NEAR
     front = c[:, 2] > near
     if not front.any():
         return (0.0, 0.0, 0.0, 0.0)
