@@ -106,6 +106,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--max-background", type=int, default=150, help="background segments per frame (Misc)")
+    ap.add_argument("--misc-bias", type=float, default=1.0,
+                    help="Misc logit offset stored in the checkpoint (Classifier applies it); 1.0 was chosen "
+                         "with scripts/ablation.py --only kitti (leave-frames-out) and the thesis val set")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -147,7 +150,8 @@ def main(argv=None) -> int:
     meta = {"script": "scripts/train_bundled.py", "data": data, "val": "shared/delis_clusters/val.npz",
             "val_figures": fig, "best_epoch": hist["best_epoch"], "epochs_run": hist["epochs_run"],
             "train_seconds": round(train_s, 1), "torch_threads": args.threads,
-            "max_background": args.max_background,
+            "max_background": args.max_background, "misc_logit_bias": args.misc_bias,
+            "val_figures_note": "val_figures are without misc_logit_bias",
             "parameters": count_parameters(model), "train_config": hist["config"]}
     save_checkpoint(args.out, model, CLASSES, 128, meta=meta)
     summary = {"out": args.out, "size_bytes": os.path.getsize(args.out), "parameters": count_parameters(model),

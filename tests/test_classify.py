@@ -200,3 +200,18 @@ def test_min_score_filters_the_kitti_txt_not_the_npz(tmp_path, tiny_model):
     assert (tmp_path / "all" / "000007.txt").read_text().strip()
     assert (tmp_path / "hi" / "000007.txt").read_text().strip() == ""  # no softmax score reaches 1.0
     assert runner.invoke(cli, base + ["--out", str(tmp_path / "x"), "--min-score", "2"]).exit_code != 0
+
+
+def test_misc_bias_is_a_prior_on_the_misc_logit(tiny_model):
+    from delis.model.classify import Classifier
+
+    rng = np.random.default_rng(1)
+    raw = (rng.normal(size=(10, 128, 3)) * [1.0, 0.5, 0.5] + [12, 0, -1]).astype(np.float32)
+    p0 = Classifier(tiny_model, threads=1).predict_raw(raw)
+    p2 = Classifier(tiny_model, threads=1, misc_bias=2.0).predict_raw(raw)
+    mi = CLASSES.index("Misc")
+    assert np.all(p2[:, mi] > p0[:, mi])
+    # exactly a softmax with exp(2) on the Misc odds
+    odds0, odds2 = p0[:, mi] / (1 - p0[:, mi]), p2[:, mi] / (1 - p2[:, mi])
+    assert np.allclose(odds2 / odds0, np.exp(2.0), rtol=1e-3)
+    assert Classifier(threads=1).misc_bias == 1.0  # the bundled model's, from its checkpoint

@@ -45,13 +45,15 @@ def _is_cluster_file(path: str) -> bool:
 @click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
               help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
                    "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")
+@click.option("--misc-bias", type=float, default=None,
+              help="Added to the Misc logit (a prior against false alarms) [default: the model's; 1.0 bundled].")
 @click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
 @click.option("--overwrite", is_flag=True, help="Replace outputs that already exist.")
 @click.option("--skip-existing", is_flag=True, help="Skip inputs whose output already exists.")
 @click.option("--keep-going", is_flag=True, help="On a bad input, report it and go on; exit 1 at the end.")
-def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, min_score, seed, overwrite,
+def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, misc_bias, min_score, seed, overwrite,
             skip_existing, keep_going):
     """Classify clusters as Car, Pedestrian, Cyclist or Misc with the PointNet model.
 
@@ -75,7 +77,7 @@ def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, min
 
     if jsonl is None:
         jsonl = not report
-    clf = Classifier(model_path, threads=threads)
+    clf = Classifier(model_path, threads=threads, misc_bias=misc_bias)
     cluster_files = [p for p in inputs if _is_cluster_file(p)]
     segment_files = [p for p in inputs if p not in cluster_files]
     if segment_files and out is None and not jsonl:

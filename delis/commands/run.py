@@ -24,11 +24,13 @@ from ._common import Batch, batch_options, item_name, pipeline_config, scan_item
 @click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
               help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
                    "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")
+@click.option("--misc-bias", type=float, default=None,
+              help="Added to the Misc logit (a prior against false alarms) [default: the model's; 1.0 bundled].")
 @click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @segment_options
 @batch_options
-def command(inputs, out, model_path, jsonl, threads, complete_boxes, min_score, overwrite, skip_existing,
+def command(inputs, out, model_path, jsonl, threads, complete_boxes, misc_bias, min_score, overwrite, skip_existing,
             keep_going, **opts):
     """Find and name the objects in scans: segment, then classify every cluster.
 
@@ -49,7 +51,7 @@ def command(inputs, out, model_path, jsonl, threads, complete_boxes, min_score, 
     if out is None and not jsonl:
         raise click.UsageError("nothing to write: give --out or leave --jsonl on")
     cfg = pipeline_config(**opts)
-    clf = Classifier(model_path, threads=threads)
+    clf = Classifier(model_path, threads=threads, misc_bias=misc_bias)
     items = scan_items(inputs)
     batch = Batch(overwrite, skip_existing, keep_going)
 

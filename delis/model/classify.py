@@ -22,10 +22,14 @@ class Classifier:
     model (the :class:`PointNet`, eval mode). With ``fast=True`` (default) predictions go
     through :class:`delis.model.fast.FastPointNet` (batch norms folded, same logits to
     float32 rounding, about 1.5x faster on one core); ``fast=False`` runs the module itself.
+
+    misc_bias: added to the Misc logit before the softmax (a prior against false alarms:
+    background segments far outnumber objects in a scan); None = the checkpoint's
+    ``meta["misc_logit_bias"]`` (0 when it has none). The bundled model's is 1.0.
     """
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None,
-                 fast: bool = True):
+                 fast: bool = True, misc_bias: float | None = None):
         import torch
 
         from .checkpoint import load_checkpoint
@@ -48,6 +52,8 @@ class Classifier:
         self.classes = tuple(ckpt["classes"])
         self.n_points = int(ckpt["n_points"])
         self.meta = ckpt.get("meta", {})
+        self.misc_bias = float(self.meta.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
+        self._misc = self.classes.index("Misc") if "Misc" in self.classes else None
 
     def predict_inputs(self, points: np.ndarray, extent: np.ndarray, batch: int = 256) -> np.ndarray:
         """Class probabilities (K, C) float32 for normalised points (K, n, 3) and extents (K, 4)."""
@@ -60,7 +66,10 @@ class Classifier:
             for s in range(0, len(points), batch):
                 x = torch.from_numpy(np.ascontiguousarray(points[s:s + batch], dtype=np.float32))
                 e = torch.from_numpy(np.ascontiguousarray(extent[s:s + batch], dtype=np.float32))
-                out.append(torch.softmax(self._net(x, e), 1).numpy())
+                logits = self._net(x, e)
+                if self.misc_bias and self._misc is not None:
+                    logits[:, self._misc] += self.misc_bias
+                out.append(torch.softmax(logits, 1).numpy())
         return np.concatenate(out) if len(out) > 1 else out[0]
 
     def predict_raw(self, raw_points: np.ndarray) -> np.ndarray:
