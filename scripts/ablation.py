@@ -68,7 +68,7 @@ def hgb_run(train, tests: dict, seed: int = 0) -> dict:
             for name, t in tests.items() if len(t)}
 
 
-def pointnet_run(train, val, tests: dict, args, **model_kw) -> dict:
+def pointnet_run(train, val, tests: dict, args, keep_logits: bool = False, **model_kw) -> dict:
     import torch
 
     from delis.model.classify import classification_figures
@@ -88,8 +88,10 @@ def pointnet_run(train, val, tests: dict, args, **model_kw) -> dict:
             continue
         x, e = make_inputs(ts.points, 128, np.random.default_rng(0))
         with torch.no_grad():
-            pred = model(torch.from_numpy(x), torch.from_numpy(e))[0].argmax(1).numpy()
-        out[name] = classification_figures(ts.labels, pred)
+            logits = model(torch.from_numpy(x), torch.from_numpy(e))[0].numpy()
+        out[name] = classification_figures(ts.labels, logits.argmax(1))
+        if keep_logits:
+            out.setdefault("_logits", {})[name] = (ts.labels, logits)
     return out
 
 
@@ -111,7 +113,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-dir", default="/tmp/delis_bundled_sim")
     ap.add_argument("--cache", default="/tmp/delis_bundled_cache")
     ap.add_argument("--out", default=None)
-    ap.add_argument("--max-background", type=int, default=30, help="background segments per frame (Misc)")
+    ap.add_argument("--max-background", type=int, default=150, help="background segments per frame (Misc)")
+    ap.add_argument("--misc-bias", type=float, nargs="*", default=[0.0, 0.5, 1.0, 1.5, 2.0],
+                    help="kitti: also score the held-out clusters with these offsets added to the Misc logit")
     args = ap.parse_args(argv)
 
     from delis.model.data import ClusterSet, load_cluster_file
@@ -163,7 +167,7 @@ def main(argv=None) -> int:
             te = kitti.subset(np.flatnonzero(held))
             gt = te.subset(np.flatnonzero(te.kinds == "gt"))
             bg = te.subset(np.flatnonzero(te.kinds == "background"))
-            r = pointnet_run(tr, thesis_va, {"gt": gt, "background": bg}, args)
+            r = pointnet_run(tr, thesis_va, {"gt": gt, "background": bg}, args, keep_logits=True)
             r["held_out_frames"] = fold
             per_fold.append(r)
             preds.append(r)
@@ -175,7 +179,31 @@ def main(argv=None) -> int:
             y = np.repeat(np.arange(4), cm.sum(1))
             p = np.concatenate([np.repeat(np.arange(4), row) for row in cm])
             pooled[part] = classification_figures(y, p)
-        res["kitti_leave_frames_out"] = {"folds": per_fold, "pooled": pooled}
+        # a Misc prior: the offset added to the Misc logit trades GT objects for fewer false alarms
+        from delis.model.data import CLASSES
+
+        mi = CLASSES.index("Misc")
+        bias_table = []
+        for b in args.misc_bias:
+            row = {"misc_bias": b}
+            for part in ("gt", "background"):
+                ys, ps = [], []
+                for r in per_fold:
+                    if part in r.get("_logits", {}):
+                        y, lg = r["_logits"][part]
+                        lg = lg.copy()
+                        lg[:, mi] += b
+                        ys.append(y)
+                        ps.append(lg.argmax(1))
+                if ys:
+                    f = classification_figures(np.concatenate(ys), np.concatenate(ps))
+                    row[part] = {"accuracy": f["accuracy"], "confusion": f["confusion"]}
+            bias_table.append(row)
+            log(f"misc bias {b}: gt {row['gt']['accuracy']:.3f}, background called Misc "
+                f"{row['background']['accuracy']:.3f}")
+        for r in per_fold:
+            r.pop("_logits", None)
+        res["kitti_leave_frames_out"] = {"folds": per_fold, "pooled": pooled, "misc_bias": bias_table}
         log(f"kitti pooled gt: {short(pooled['gt'])}; background: {short(pooled['background'])}")
     text = json.dumps(res, indent=1)
     if args.out:
