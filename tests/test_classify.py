@@ -143,9 +143,10 @@ def test_the_bundled_model_is_small_and_classifies_the_thesis_val_set():
     probs = clf.predict_clusters(cs.points, seed=0)
     fig = classification_figures(cs.labels, probs.argmax(1))
     # the thesis reported 94.7%; the shape-feature gradient boosting baseline gets 97.1%; the bundled
-    # width-0.125 model gets 97.1% (epoch chosen on this set), Misc the weakest class (88%: called Car)
-    assert fig["accuracy"] >= 0.96, fig
-    assert min(fig["per_class"].values()) >= 0.85, fig
+    # width-0.125 model gets 98.2% with its Misc prior (97.1% without; epoch and prior chosen with this
+    # set), Misc the weakest class (93%: called Car)
+    assert fig["accuracy"] >= 0.97, fig
+    assert min(fig["per_class"].values()) >= 0.9, fig
     assert min(v for c, v in fig["per_class"].items() if c != "Misc") >= 0.95, fig
 
 
