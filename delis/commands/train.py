@@ -41,6 +41,8 @@ def _mc(name):
               show_default=True, help="Class-weighted loss or class-balanced sampler.")
 @click.option("--width", type=float, default=_mc("width"), show_default=True,
               help="Channel multiplier (1 = the paper's 64,128,1024).")
+@click.option("--tnet-width", type=float, default=None,
+              help="Channel multiplier of the two T-nets [default: --width]; the bundled model uses 0.0625.")
 @click.option("--input-tnet/--no-input-tnet", default=_mc("input_tnet"), show_default=True)
 @click.option("--feature-tnet/--no-feature-tnet", default=_mc("feature_tnet"), show_default=True)
 @click.option("--extent/--no-extent", "extent", default=_mc("extent_features"), show_default=True,
@@ -49,7 +51,7 @@ def _mc(name):
 @click.option("--seed", type=int, default=_tc("seed"), show_default=True)
 @click.option("--overwrite", is_flag=True, help="Replace MODEL if it exists.")
 def command(data, out, val, background, epochs, patience, batch_size, lr, label_smoothing, balance, width,
-            input_tnet, feature_tnet, extent, threads, seed, overwrite):
+            tnet_width, input_tnet, feature_tnet, extent, threads, seed, overwrite):
     """Train the PointNet classifier (Car, Pedestrian, Cyclist, Misc).
 
     DATA is a pre-cut cluster file (.npz with `points` (K, M, 3) metres, `label`,
@@ -82,7 +84,7 @@ def command(data, out, val, background, epochs, patience, batch_size, lr, label_
     if min(tr.class_counts().values()) == 0:
         warn("some classes have no training objects: " + ", ".join(c for c, n in tr.class_counts().items() if not n))
     mcfg = PointNetConfig(n_classes=len(CLASSES), width=width, input_tnet=input_tnet, feature_tnet=feature_tnet,
-                          extent_features=extent)
+                          extent_features=extent, tnet_width=tnet_width)
     tcfg = TrainConfig(epochs=epochs, patience=patience, batch_size=batch_size, lr=lr,
                        label_smoothing=label_smoothing, balance=balance, threads=threads, seed=seed)
     model, hist = train_model(tr, va, mcfg, tcfg, progress=True)
