@@ -127,7 +127,6 @@ def main():
     import dataclasses
 
     from delis.pipeline import PipelineConfig
-    from delis.segment import SegmentConfig
 
     paths = scan_paths(a.inputs)
     if not paths:

@@ -9,20 +9,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from delis.cli import cli, main
+from delis.cli import cli
 from delis.errors import CalibError, InputError, LabelError
-from delis.io.kitti import objects_to_velo_boxes, read_calib, read_label, read_velodyne, velo_box_to_object
+from delis.io.kitti import read_calib, read_label, read_velodyne, velo_box_to_object
 from delis.io.readers import open_input
 from delis.io.raw import read_tracklets
 
 from conftest import CALIB_TEXT, synthetic_scan, write_object_root
-
-
-def run(args, tmp_path=None):
-    """Run the CLI in-process the way the console script does; return (exit code, stdout, stderr)."""
-    r = CliRunner()
-    res = r.invoke(cli, args, standalone_mode=True, catch_exceptions=True)
-    return res
 
 
 def delis(*args, cwd=None):

@@ -11,7 +11,7 @@ import pytest
 
 from delis.geometry import box_corners, points_in_boxes
 from delis.io.kitti import objects_to_velo_boxes, read_calib, read_label, read_velodyne
-from delis.simulate.config import SceneConfig, SensorConfig
+from delis.simulate.config import SensorConfig
 from delis.simulate.ground import Ground
 from delis.simulate.raycast import cast
 from delis.simulate.scene import Scene, SimObject
