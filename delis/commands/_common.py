@@ -164,13 +164,11 @@ class Batch:
             sys.exit(1)
 
 
-def scan_items(inputs):
-    """(dataset, index) for every scan of every input, with the total count."""
+def scan_items(inputs) -> list:
+    """(dataset, index) for every scan of every input; the scans themselves are read later."""
     from ..io.readers import open_inputs
 
-    datasets = open_inputs(inputs)
-    items = [(ds, i) for ds in datasets for i in range(len(ds))]
-    return items
+    return [(ds, i) for ds in open_inputs(inputs) for i in range(len(ds))]
 
 
 def item_name(item) -> str:
