@@ -22,7 +22,9 @@ class Segments:
         cropped, unclustered or dropped.
     centroids: (K, 3) float32, mean of the cluster's points (the DELIS centroid).
     n_points: (K,) int32 points in the cluster.
-    boxes: (K, 7) float32 oriented boxes ``x y z l w h yaw`` (see :mod:`delis.geometry`).
+    boxes: (K, 7) float32 oriented boxes ``x y z l w h yaw`` (see :mod:`delis.geometry`); after
+        ``delis classify`` the boxes completed to their class's size.
+    fitted_boxes: (K, 7) float32, set by ``delis classify``: the boxes as fitted to the points.
     raw_points: (K, P, 3) float32 the resampled points in metres, Velodyne frame.
     points: (K, P, 3) float32 the same, normalised (:func:`delis.sample.normalize`): network input.
     frame, source: frame id and the scan's path.
@@ -45,6 +47,7 @@ class Segments:
     class_ids: np.ndarray | None = None
     scores: np.ndarray | None = None
     class_scores: np.ndarray | None = None
+    fitted_boxes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.n_points)

@@ -139,12 +139,6 @@ def format_report(fig: dict) -> str:
 
 # --- segments ---------------------------------------------------------------------------------
 
-def _has_field(obj, name: str) -> bool:
-    import dataclasses
-
-    return dataclasses.is_dataclass(obj) and name in {f.name for f in dataclasses.fields(obj)}
-
-
 def classify_segments(segments, clf: Classifier, complete: bool = True):
     """Fill ``class_names`` (C,), ``class_ids`` (K,) int32, ``scores`` (K,) float32 and
     ``class_scores`` (K, C) float32 of a :class:`delis.clusters.Segments` (in place; returned).
@@ -156,7 +150,7 @@ def classify_segments(segments, clf: Classifier, complete: bool = True):
     complete: grow the boxes of clusters called Car, Pedestrian or Cyclist to their class's
     typical size away from the sensor (:func:`delis.geometry.complete_boxes`; the LiDAR sees
     the near faces only). ``boxes`` then holds the completed boxes and ``fitted_boxes`` (K, 7)
-    the boxes fitted to the points (where the Segments type has that field). Boxes that were
+    the boxes fitted to the points. Boxes that were
     completed before (``fitted_boxes`` set) are completed again from the fitted ones.
     """
     raw = np.asarray(segments.raw_points, dtype=np.float32)
@@ -171,14 +165,12 @@ def classify_segments(segments, clf: Classifier, complete: bool = True):
     if complete:
         from ..geometry import complete_boxes
 
-        keep_fitted = _has_field(segments, "fitted_boxes")
-        fitted = getattr(segments, "fitted_boxes", None) if keep_fitted else None
+        fitted = segments.fitted_boxes
         if fitted is None:
             fitted = np.asarray(segments.boxes, np.float32).reshape(-1, 7).copy()
         names = [str(segments.class_names[i]) for i in segments.class_ids]
         segments.boxes = complete_boxes(fitted, names).astype(np.float32).reshape(-1, 7)
-        if keep_fitted:
-            segments.fitted_boxes = fitted
+        segments.fitted_boxes = fitted
     return segments
 
 
@@ -186,22 +178,16 @@ def kitti_objects(segments, min_score: float = 0.0) -> list:
     """KITTI label objects (camera frame, score in the 16th column) for classified segments
     with a calib; boxes wholly behind the camera or outside the image are dropped, and so
     are clusters whose score is below ``min_score`` (the npz keeps every cluster)."""
-    from ..io.kitti import velo_box_to_object
+    from ..io.kitti import velo_boxes_to_objects
 
     calib = segments.calib
     if calib is None:
         return []
-    out = []
-    for k in range(len(segments)):
-        if float(segments.scores[k]) < min_score:
-            continue
-        obj = velo_box_to_object(np.asarray(segments.boxes[k], np.float64), calib,
-                                 str(segments.class_names[segments.class_ids[k]]), float(segments.scores[k]))
-        x1, y1, x2, y2 = obj.bbox
-        if x2 <= x1 or y2 <= y1:
-            continue
-        out.append(obj)
-    return out
+    keep = np.flatnonzero(np.asarray(segments.scores, dtype=np.float64) >= min_score)
+    names = [str(segments.class_names[segments.class_ids[k]]) for k in keep]
+    objs = velo_boxes_to_objects(np.asarray(segments.boxes, np.float64)[keep], calib, names,
+                                 np.asarray(segments.scores, dtype=np.float64)[keep])
+    return [o for o in objs if o.bbox[2] > o.bbox[0] and o.bbox[3] > o.bbox[1]]
 
 
 def write_classified(segments, out_dir: str, overwrite: bool = False, min_score: float = 0.0) -> list[str]:
