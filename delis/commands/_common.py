@@ -171,6 +171,15 @@ def scan_items(inputs) -> list:
     return [(ds, i) for ds in open_inputs(inputs) for i in range(len(ds))]
 
 
+def scan_outputs(out: str | None) -> Callable:
+    """``outputs(item)`` for a scan command: ``[<out>/<frame>.npz]``, or nothing without --out."""
+    def outputs(item):
+        ds, i = item
+        return [os.path.join(out, f"{ds.frames[i]}.npz")] if out else []
+
+    return outputs
+
+
 def item_name(item) -> str:
     ds, i = item
     return ds.path_of(i) if hasattr(ds, "path_of") else f"{ds.root}[{i}]"

@@ -91,7 +91,6 @@ def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, mis
         probs = clf.predict_clusters(cs.points, seed=seed)
         if jsonl:
             write_jsonl(cluster_file_records(cs, probs, clf.classes, path), sys.stdout)
-            sys.stdout.flush()
         if report:
             if not cs.has_labels:
                 warn(f"{path}: no labels, no report")
@@ -123,7 +122,6 @@ def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, mis
             write_classified(segs, out, overwrite=overwrite, min_score=min_score)
         if jsonl:
             write_jsonl(cluster_records(segs), sys.stdout)
-            sys.stdout.flush()
 
     batch.run(segment_files, str, outputs, work, total=len(segment_files))
     batch.finish("files")

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
 import click
 
-from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, segment_options
+from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, scan_outputs, segment_options
 
 
 @click.command("run")
@@ -55,9 +54,7 @@ def command(inputs, out, model_path, jsonl, threads, complete_boxes, misc_bias, 
     items = scan_items(inputs)
     batch = Batch(overwrite, skip_existing, keep_going)
 
-    def outputs(item):
-        ds, i = item
-        return [os.path.join(out, f"{ds.frames[i]}.npz")] if out else []
+    outputs = scan_outputs(out)
 
     def work(item):
         ds, i = item
@@ -67,7 +64,6 @@ def command(inputs, out, model_path, jsonl, threads, complete_boxes, misc_bias, 
             write_classified(segs, out, overwrite=overwrite, min_score=min_score)
         if jsonl:
             write_jsonl(cluster_records(segs), sys.stdout)
-            sys.stdout.flush()
 
     batch.run(items, item_name, outputs, work, total=len(items))
     batch.finish()

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
 import click
 
-from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, segment_options
+from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, scan_outputs, segment_options
 
 
 @click.command("segment")
@@ -37,9 +36,7 @@ def command(inputs, out, jsonl, overwrite, skip_existing, keep_going, **opts):
     items = scan_items(inputs)
     batch = Batch(overwrite, skip_existing, keep_going)
 
-    def outputs(item):
-        ds, i = item
-        return [os.path.join(out, f"{ds.frames[i]}.npz")] if out else []
+    outputs = scan_outputs(out)
 
     def work(item):
         ds, i = item
@@ -49,7 +46,6 @@ def command(inputs, out, jsonl, overwrite, skip_existing, keep_going, **opts):
             write_segments(outputs(item)[0], segs, overwrite=overwrite)
         if jsonl:
             write_jsonl(cluster_records(segs), sys.stdout)
-            sys.stdout.flush()
 
     batch.run(items, item_name, outputs, work, total=len(items))
     batch.finish()

@@ -89,5 +89,7 @@ def cluster_records(segments) -> list[dict]:
 
 
 def write_jsonl(records, stream) -> None:
+    """One compact JSON object a line, flushed, so a pipe sees each scan as soon as it is done."""
     for r in records:
         stream.write(json.dumps(r, separators=(",", ":")) + "\n")
+    stream.flush()
