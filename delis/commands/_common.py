@@ -96,9 +96,26 @@ def pipeline_config(**opts):
 
 
 def batch_options(f: Callable) -> Callable:
-    f = click.option("--keep-going", is_flag=True, help="On a bad scan, report it and go on; exit 1 at the end.")(f)
-    f = click.option("--skip-existing", is_flag=True, help="Skip scans whose output already exists.")(f)
+    """Decorator: --overwrite, --skip-existing, --keep-going (see :class:`Batch`)."""
+    f = click.option("--keep-going", is_flag=True, help="On a bad input, report it and go on; exit 1 at the end.")(f)
+    f = click.option("--skip-existing", is_flag=True, help="Skip inputs whose output already exists.")(f)
     f = click.option("--overwrite", is_flag=True, help="Replace outputs that already exist.")(f)
+    return f
+
+
+def classifier_options(f: Callable) -> Callable:
+    """Decorator: the classifier's options, shared by ``classify`` and ``run``."""
+    f = click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+                     help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")(f)
+    f = click.option("--misc-bias", type=float, default=None,
+                     help="Added to the Misc logit (a prior against false alarms) "
+                          "[default: the model's; 1.0 bundled].")(f)
+    f = click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
+                     help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
+                          "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")(f)
+    f = click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")(f)
+    f = click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+                     help="Model checkpoint (default: the bundled delis/model/weights/delis_pointnet.pt).")(f)
     return f
 
 

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from ._common import Batch, warn
+from ._common import Batch, batch_options, classifier_options, warn
 
 
 def _is_cluster_file(path: str) -> bool:
@@ -34,25 +34,14 @@ def _is_cluster_file(path: str) -> bool:
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Directory for <frame>.npz (segments + class_names, class_ids, scores, class_scores) and, "
                    "where the scan had a calib, <frame>.txt in the KITTI label format (score in column 16).")
-@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
-              help="Model checkpoint (default: the bundled delis/model/weights/delis_pointnet.pt).")
 @click.option("--report", is_flag=True,
               help="Cluster files with labels: print accuracy, per-class accuracy and the confusion matrix "
                    "(instead of the JSON Lines, unless --jsonl).")
 @click.option("--jsonl/--no-jsonl", default=None, help="JSON Lines on stdout, one object per cluster "
                                                        "[default: on, off with --report].")
-@click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
-@click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
-              help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
-                   "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")
-@click.option("--misc-bias", type=float, default=None,
-              help="Added to the Misc logit (a prior against false alarms) [default: the model's; 1.0 bundled].")
-@click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
 @click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
-@click.option("--overwrite", is_flag=True, help="Replace outputs that already exist.")
-@click.option("--skip-existing", is_flag=True, help="Skip inputs whose output already exists.")
-@click.option("--keep-going", is_flag=True, help="On a bad input, report it and go on; exit 1 at the end.")
+@classifier_options
+@batch_options
 def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, misc_bias, min_score, seed, overwrite,
             skip_existing, keep_going):
     """Classify clusters as Car, Pedestrian, Cyclist or Misc with the PointNet model.

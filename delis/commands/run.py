@@ -6,7 +6,8 @@ import sys
 
 import click
 
-from ._common import Batch, batch_options, item_name, pipeline_config, scan_items, scan_outputs, segment_options
+from ._common import (Batch, batch_options, classifier_options, item_name, pipeline_config, scan_items, scan_outputs,
+                      segment_options)
 
 
 @click.command("run")
@@ -15,18 +16,9 @@ from ._common import Batch, batch_options, item_name, pipeline_config, scan_item
               help="Directory for <frame>.npz (clusters + classes) and, where the scan has a calib, "
                    "<frame>.txt in the KITTI label format (score in column 16). Without it only the "
                    "JSON Lines are written.")
-@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
-              help="Model checkpoint (default: the bundled delis/model/weights/delis_pointnet.pt).")
 @click.option("--jsonl/--no-jsonl", default=True, show_default=True,
               help="One JSON object per cluster (with class and score) on stdout.")
-@click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
-@click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
-              help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
-                   "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")
-@click.option("--misc-bias", type=float, default=None,
-              help="Added to the Misc logit (a prior against false alarms) [default: the model's; 1.0 bundled].")
-@click.option("--min-score", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")
+@classifier_options
 @segment_options
 @batch_options
 def command(inputs, out, model_path, jsonl, threads, complete_boxes, misc_bias, min_score, overwrite, skip_existing,
