@@ -7,15 +7,21 @@ def test_complete_boxes_grows_away_from_the_sensor_and_keeps_the_near_face():
     # a car seen from behind at 10 m: the fitted box is its 0.2 m deep rear face
     b = np.array([[10.0, 0.0, -1.0, 0.2, 1.6, 1.3, 0.0]])
     out = complete_boxes(b, ["Car"])[0]
-    assert np.isclose(out[3], 3.88) and np.isclose(out[5], 1.53)
+    assert np.isclose(out[3], 3.88)                                    # seen in part: the prior length
+    assert np.isclose(out[4], 1.6)                                     # seen whole (>= 75%): kept
     near = box_corners(b)[0][:, 0].min()
     assert np.isclose(box_corners(out[None])[0][:, 0].min(), near)     # near face stays
-    assert np.isclose(out[2] + out[5] / 2, -1.0 + 0.65)                # top stays, bottom goes down
+    assert np.isclose(out[2] + out[5] / 2, -1.0 + 0.65)                # top stays
+    assert np.isclose(out[5], 1.3 + 0.15)                              # bottom: the ground gap restored
     behind = complete_boxes(np.array([[-10.0, 0.0, -1.0, 0.2, 1.6, 1.3, 0.0]]), ["Car"])[0]
     assert behind[0] < -10.0                                           # behind the sensor: grows backwards
+    small = np.array([[8.0, 2.0, -1.0, 3.0, 1.45, 1.3, 0.2]])
+    assert np.allclose(complete_boxes(small, ["Car"])[0][3:5], [3.0, 1.45])  # a whole small car stays small
     big = np.array([[5.0, 5.0, -1.0, 12.0, 2.5, 3.0, 0.3]])
-    assert np.array_equal(complete_boxes(big, ["Car"]), big)           # already larger: unchanged
+    assert np.allclose(complete_boxes(big, ["Car"])[0][[0, 1, 3, 4, 6]], big[0][[0, 1, 3, 4, 6]])
     assert np.array_equal(complete_boxes(b, ["Misc"]), b)              # no prior: unchanged
+    ped = complete_boxes(np.array([[6.0, 1.0, -1.0, 0.6, 0.4, 1.5, 0.0]]), ["Pedestrian"])[0]
+    assert np.allclose(ped[3:6], [0.84, 0.66, 1.76])                   # pedestrians always take the prior
 
 
 def test_fit_boxes_many_clusters_at_once_match_one_by_one():
