@@ -157,7 +157,37 @@ def test_full_scan_point_count():
     from delis.simulate.writer import simulate_frame
 
     counts = [len(simulate_frame(i, seed=0).result.points) for i in range(2)]
-    assert all(100_000 <= c <= 140_000 for c in counts), counts
+    assert all(110_000 <= c <= 130_000 for c in counts), counts
+
+
+def test_glass_passes_rays_to_what_lies_behind():
+    """Rays through a vehicle's window that the pane does not return go on to the wall behind;
+    rays through a building's window return from the room behind the pane."""
+    pane = box_prim(10.0, 0.0, -1.73, -0.73, 0.2, 4.0, 0.0, 10, 0.5, glass=True)  # a car's window, 10 m ahead
+    wall = box_prim(20.0, 0.0, -1.73, 2.0, 0.5, 12.0, 0.0, 50, 0.5)
+    scene = Scene(FLAT, [SimObject([pane]), SimObject([wall])])
+    glass = replace(EXACT, glass_return=0.25)
+    rays_on_pane = cast(Scene(FLAT, [SimObject([pane])]), EXACT, np.random.default_rng(0)).n_first[0]
+    through = cast(scene, glass, np.random.default_rng(0))
+    blocked = cast(scene, replace(glass, glass_through=False), np.random.default_rng(0))
+    assert rays_on_pane > 100
+    # the pane keeps about a quarter; without glass_through the rest is lost, with it the wall gets them
+    assert 0.15 < through.n_points[0] / rays_on_pane < 0.35
+    assert through.n_points[0] == blocked.n_points[0]
+    extra = np.setdiff1d(through.ray, blocked.ray)  # rays that now return: from behind the pane
+    assert len(extra) > 0.6 * rays_on_pane and len(np.setdiff1d(blocked.ray, through.ray)) == 0
+    assert (through.points[np.isin(through.ray, extra), 0] > 9.9).all()  # behind the pane's front face
+    assert through.n_points[1] > blocked.n_points[1]  # the wall among them
+    assert through.n_first[1] == blocked.n_first[1]  # occlusion still counts the pane's object first
+    # a building window: the room behind returns, a few metres beyond the pane
+    window = box_prim(10.0, 0.0, -1.73, 0.5, 0.06, 4.0, 0.0, 50, 0.4, glass=True)
+    res = cast(Scene(FLAT, [SimObject([window])]), glass, np.random.default_rng(0))
+    x = res.points[res.obj == 0, 0]
+    room = x > 10.2
+    lo, hi = glass.window_interior_depth
+    g, w = glass.glass_return, glass.window_interior_return
+    assert abs(room.mean() - (1 - g) * w / (g + (1 - g) * w)) < 0.05
+    assert x[room].max() < 10.0 + hi + 0.1
 
 
 def test_cli_simulate(tmp_path):

@@ -58,8 +58,22 @@ class SensorConfig:
     weak_return_threshold: float = 2.0e-6
     #: Softness of the weak-return cut (natural-log units).
     weak_return_width: float = 0.5
-    #: Probability that a ray hitting glass (car windows, building windows) returns a point.
+    #: Probability that a ray hitting glass (car windows, building windows) returns a point
+    #: from the glass itself.
     glass_return: float = 0.25
+    #: A ray that goes through a building window (glass of class building) and is not returned
+    #: by the glass goes on into the room behind it: it returns from a curtain, wall or piece of
+    #: furniture ``window_interior_depth`` metres (uniform, min, max) behind the glass with
+    #: this probability (and then passes the weak-return model at its longer range). Real
+    #: KITTI facades show these points behind the window panes; without them every
+    #: ground-floor window band at the sensor's height swallowed three quarters of the
+    #: near-horizontal beams. Car windows stay as ``glass_return`` alone.
+    window_interior_return: float = 0.7
+    #: A ray through a vehicle's window that the pane does not return goes on through the
+    #: cabin and returns from whatever lies behind the vehicle (ground, buildings, other
+    #: objects), as real scans show the background through parked cars' windows.
+    glass_through: bool = True
+    window_interior_depth: tuple[float, float] = (0.3, 5.0)
     #: Model the recording car itself (roof, bonnet and boot under the sensor swallow the
     #: lowest beams to the front and back, as in KITTI).
     ego_vehicle: bool = True

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import SensorConfig
+from .labels_sem import BUILDING
 from .scene import Scene
 from .shapes import intersect, intersect_box
 
@@ -77,12 +78,55 @@ def _rays_for(bounds, elev: np.ndarray, n_columns: int) -> np.ndarray:
     return (beams[:, None] * n_columns + cols[None, :]).ravel()
 
 
+def _cast_behind(scene, D, rays, obj_best, obj_rays, ground, max_range, t_best, cos_best, sem_best, refl_best,
+                 glass_best) -> None:
+    """Recast ``rays`` (flat indices whose first hit is a vehicle's window) past that vehicle:
+    their first hit over the ground and every other object, written into the ``*_best``
+    arrays and ``obj_best`` in place (``n_first``, counted before, keeps the window's object)."""
+    obj_glass = obj_best.copy()
+    obj_best[rays] = -1
+    t_g, c_g, s_g, r_g = ground
+    t_best[rays] = np.where(t_g[rays] <= max_range, t_g[rays], np.inf)
+    cos_best[rays], sem_best[rays], refl_best[rays] = c_g[rays], s_g[rays], r_g[rays]
+    glass_best[rays] = False
+    pending = np.zeros(len(D), dtype=bool)
+    pending[rays] = True
+    for m, o in enumerate(scene.objects):
+        idx = obj_rays[m]
+        if idx.size == 0:
+            continue
+        idx = idx[pending[idx] & (obj_glass[idx] != m)]
+        if idx.size == 0:
+            continue
+        d = D[idx]
+        t_o = np.full(len(idx), np.inf)
+        cos_o = np.zeros(len(idx))
+        k_o = np.full(len(idx), -1, dtype=np.int32)
+        for k, p in enumerate(o.prims):
+            t, c = intersect(p, d)
+            better = t < t_o
+            t_o = np.where(better, t, t_o)
+            cos_o = np.where(better, c, cos_o)
+            k_o = np.where(better, k, k_o)
+        win = t_o < t_best[idx]
+        if not win.any():
+            continue
+        w_idx, w_k = idx[win], k_o[win]
+        t_best[w_idx] = t_o[win]
+        cos_best[w_idx] = cos_o[win]
+        obj_best[w_idx] = m
+        sem_best[w_idx] = np.array([p.sem for p in o.prims], dtype=np.int32)[w_k]
+        refl_best[w_idx] = np.array([p.refl for p in o.prims])[w_k]
+        glass_best[w_idx] = np.array([p.glass for p in o.prims], dtype=bool)[w_k]
+
+
 def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastResult:
     """Cast the sensor's rays into the scene; dropout, noise and reflectance drawn from rng."""
     D = ray_directions(sensor).reshape(-1, 3)
     elev = sensor.elevations()
     n = len(D)
-    t_best, cos_best, sem_best, refl_best = scene.ground.intersect(D)
+    ground = scene.ground.intersect(D)
+    t_best, cos_best, sem_best, refl_best = (a.copy() for a in ground)
     t_best = np.where(t_best <= sensor.max_range, t_best, np.inf)
     if sensor.ego_vehicle:  # rays that hit the car itself return nothing
         for x0, x1, y0, y1, z0, z1 in EGO_BOXES:
@@ -94,8 +138,10 @@ def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastRe
     M = len(scene.objects)
     n_alone = np.zeros(M, dtype=np.int64)
 
+    obj_rays = []
     for m, o in enumerate(scene.objects):
         idx = _rays_for(o.bounds(), elev, sensor.n_columns)
+        obj_rays.append(idx)
         if idx.size == 0:
             continue
         d = D[idx]
@@ -130,10 +176,28 @@ def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastRe
     r = np.where(hit, t_best, 1.0)
     rho = np.clip(refl_best, 1e-3, 1.0)
     cosc = np.clip(cos_best, 1e-3, 1.0)
+    # glass: returned by the pane itself, or, for building windows, by the room behind it
+    # (two more draws per ray, after the others, so the streams above are unchanged)
+    u_room, u_depth = rng.random(n), rng.random(n)
+    from_glass = u_glass < sensor.glass_return
+    if sensor.glass_through:  # through a vehicle's windows: the ray goes on to what lies behind
+        through = glass_best & ~from_glass & (sem_best != BUILDING) & hit
+        if through.any():
+            _cast_behind(scene, D, np.flatnonzero(through), obj_best, obj_rays, ground, sensor.max_range,
+                         t_best, cos_best, sem_best, refl_best, glass_best)
+            from_glass &= ~through  # a second pane does not return the ray either
+            hit = np.isfinite(t_best) & (t_best >= sensor.min_range)
+            r = np.where(hit, t_best, 1.0)
+            rho = np.clip(refl_best, 1e-3, 1.0)
+            cosc = np.clip(cos_best, 1e-3, 1.0)
+    room = glass_best & ~from_glass & (sem_best == BUILDING) & hit & (u_room < sensor.window_interior_return)
+    d0, d1 = sensor.window_interior_depth
+    r = np.where(room, r + d0 + (d1 - d0) * u_depth, r)
+    hit &= r <= sensor.max_range
     q = np.log(rho * cosc / (r * r)) - math.log(sensor.weak_return_threshold)
     p_keep = 1.0 / (1.0 + np.exp(-q / sensor.weak_return_width))
     keep = hit & (u_drop >= sensor.drop_random) & (u_weak < p_keep)
-    keep &= ~glass_best | (u_glass < sensor.glass_return)
+    keep &= ~glass_best | from_glass | room
     sel = np.flatnonzero(keep)
     rr = r[sel] + sensor.range_noise * noise[sel]
     xyz = D[sel] * rr[:, None]
