@@ -113,6 +113,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-dir", default="/tmp/delis_bundled_sim")
     ap.add_argument("--cache", default="/tmp/delis_bundled_cache")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--thesis-misc-repeat", type=int, default=1,
+                    help="kitti: list the thesis train set's Misc objects this many times (train_bundled.py's)")
     ap.add_argument("--max-background", type=int, default=150, help="background segments per frame (Misc)")
     ap.add_argument("--misc-bias", type=float, nargs="*", default=[0.0, 0.5, 1.0, 1.5, 2.0],
                     help="kitti: also score the held-out clusters with these offsets added to the Misc logit")
@@ -163,7 +165,7 @@ def main(argv=None) -> int:
         per_fold = []
         for fold in folds:
             held = np.array([g.rsplit(":", 1)[-1] in fold for g in kitti.groups])
-            tr = ClusterSet.concat([thesis_tr, sets.get("sim", ClusterSet()), kitti.subset(np.flatnonzero(~held))])
+            tr = ClusterSet.concat([tb.repeat_misc(thesis_tr, args.thesis_misc_repeat), sets.get("sim", ClusterSet()), kitti.subset(np.flatnonzero(~held))])
             te = kitti.subset(np.flatnonzero(held))
             gt = te.subset(np.flatnonzero(te.kinds == "gt"))
             bg = te.subset(np.flatnonzero(te.kinds == "background"))

@@ -79,6 +79,26 @@ def source_sets(cache: Path, sim_dir: Path | None, kitti: bool = True, backgroun
     return out
 
 
+def repeat_misc(clusters, times: int):
+    """``clusters`` with every Misc object listed ``times`` times (1: unchanged).
+
+    Used on the thesis training set: its Misc objects are real vans, trucks and other large
+    objects, the ones that border on Car by size, while most Misc training objects are
+    background segments (walls, poles, vegetation). Repeating the thesis Misc objects shifts the
+    Misc class's share of the (class-weighted) loss towards the large vehicles; every repeat
+    gets its own point draw and augmentation each epoch. The class weights are computed after
+    the repeat, so the Misc class as a whole keeps the same total weight."""
+    import numpy as np
+
+    if times <= 1:
+        return clusters
+    from delis.model.data import CLASSES
+
+    misc = np.flatnonzero(clusters.labels == CLASSES.index("Misc"))
+    idx = np.concatenate([np.arange(len(clusters))] + [misc] * (times - 1))
+    return clusters.subset(idx)
+
+
 def describe(sets: dict) -> dict:
     from delis.model.data import CLASSES
 
@@ -109,6 +129,10 @@ def main(argv=None) -> int:
     ap.add_argument("--misc-bias", type=float, default=1.0,
                     help="Misc logit offset stored in the checkpoint (Classifier applies it); 1.0 was chosen "
                          "with scripts/ablation.py --only kitti (leave-frames-out) and the thesis val set")
+    ap.add_argument("--thesis-misc-repeat", type=int, default=1,
+                    help="list the thesis training set's Misc objects this many times (1: the bundled model). "
+                         "3 was tried: thesis val 97.7%% (Misc 92.2%%, Pedestrian 98.4%%) with the Misc "
+                         "prior 1.0, against 98.2%% (Misc 93.0%%) for 1, so it is off")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -125,6 +149,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     sim = None if args.no_sim else ensure_sim(Path(args.sim_dir))
     sets = source_sets(Path(args.cache), sim, kitti=not args.no_kitti, max_background=args.max_background)
+    sets["thesis_train"] = repeat_misc(sets["thesis_train"], args.thesis_misc_repeat)
     train = ClusterSet.concat(list(sets.values()))
     val = load_cluster_file(THESIS / "val.npz")
     log(f"training on {len(train)} objects {train.class_counts()}; validating on {len(val)}")
@@ -150,7 +175,8 @@ def main(argv=None) -> int:
     meta = {"script": "scripts/train_bundled.py", "data": data, "val": "shared/delis_clusters/val.npz",
             "val_figures": fig, "best_epoch": hist["best_epoch"], "epochs_run": hist["epochs_run"],
             "train_seconds": round(train_s, 1), "torch_threads": args.threads,
-            "max_background": args.max_background, "misc_logit_bias": args.misc_bias,
+            "max_background": args.max_background, "thesis_misc_repeat": args.thesis_misc_repeat,
+            "misc_logit_bias": args.misc_bias,
             "val_figures_note": "val_figures are without misc_logit_bias",
             "parameters": count_parameters(model), "train_config": hist["config"]}
     save_checkpoint(args.out, model, CLASSES, 128, meta=meta)
