@@ -78,6 +78,30 @@ def _rays_for(bounds, elev: np.ndarray, n_columns: int) -> np.ndarray:
     return (beams[:, None] * n_columns + cols[None, :]).ravel()
 
 
+def _first_hit(o, d: np.ndarray):
+    """First hit of rays ``d`` (R, 3) over one object's primitives: (t (R,), cos (R,), primitive (R,))."""
+    t_o = np.full(len(d), np.inf)
+    cos_o = np.zeros(len(d))
+    k_o = np.full(len(d), -1, dtype=np.int32)
+    for k, p in enumerate(o.prims):
+        t, c = intersect(p, d)
+        better = t < t_o
+        t_o = np.where(better, t, t_o)
+        cos_o = np.where(better, c, cos_o)
+        k_o = np.where(better, k, k_o)
+    return t_o, cos_o, k_o
+
+
+def _take(o, m, rays, t, cos, prim, t_best, cos_best, obj_best, sem_best, refl_best, glass_best) -> None:
+    """Object ``o`` (index m) is now the first hit of ``rays``: write its hits into the ``*_best`` arrays."""
+    t_best[rays] = t
+    cos_best[rays] = cos
+    obj_best[rays] = m
+    sem_best[rays] = np.array([p.sem for p in o.prims], dtype=np.int32)[prim]
+    refl_best[rays] = np.array([p.refl for p in o.prims])[prim]
+    glass_best[rays] = np.array([p.glass for p in o.prims], dtype=bool)[prim]
+
+
 def _cast_behind(scene, D, rays, obj_best, obj_rays, ground, max_range, t_best, cos_best, sem_best, refl_best,
                  glass_best) -> None:
     """Recast ``rays`` (flat indices whose first hit is a vehicle's window) past that vehicle:
@@ -98,26 +122,12 @@ def _cast_behind(scene, D, rays, obj_best, obj_rays, ground, max_range, t_best, 
         idx = idx[pending[idx] & (obj_glass[idx] != m)]
         if idx.size == 0:
             continue
-        d = D[idx]
-        t_o = np.full(len(idx), np.inf)
-        cos_o = np.zeros(len(idx))
-        k_o = np.full(len(idx), -1, dtype=np.int32)
-        for k, p in enumerate(o.prims):
-            t, c = intersect(p, d)
-            better = t < t_o
-            t_o = np.where(better, t, t_o)
-            cos_o = np.where(better, c, cos_o)
-            k_o = np.where(better, k, k_o)
+        t_o, cos_o, k_o = _first_hit(o, D[idx])
         win = t_o < t_best[idx]
         if not win.any():
             continue
-        w_idx, w_k = idx[win], k_o[win]
-        t_best[w_idx] = t_o[win]
-        cos_best[w_idx] = cos_o[win]
-        obj_best[w_idx] = m
-        sem_best[w_idx] = np.array([p.sem for p in o.prims], dtype=np.int32)[w_k]
-        refl_best[w_idx] = np.array([p.refl for p in o.prims])[w_k]
-        glass_best[w_idx] = np.array([p.glass for p in o.prims], dtype=bool)[w_k]
+        _take(o, m, idx[win], t_o[win], cos_o[win], k_o[win], t_best, cos_best, obj_best, sem_best, refl_best,
+              glass_best)
 
 
 def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastResult:
@@ -144,27 +154,13 @@ def cast(scene: Scene, sensor: SensorConfig, rng: np.random.Generator) -> CastRe
         obj_rays.append(idx)
         if idx.size == 0:
             continue
-        d = D[idx]
-        t_o = np.full(len(idx), np.inf)
-        cos_o = np.zeros(len(idx))
-        k_o = np.full(len(idx), -1, dtype=np.int32)
-        for k, p in enumerate(o.prims):
-            t, c = intersect(p, d)
-            better = t < t_o
-            t_o = np.where(better, t, t_o)
-            cos_o = np.where(better, c, cos_o)
-            k_o = np.where(better, k, k_o)
+        t_o, cos_o, k_o = _first_hit(o, D[idx])
         n_alone[m] = int(np.count_nonzero(t_o <= sensor.max_range))
         win = (t_o < t_best[idx]) & (t_best[idx] >= 0)
         if not win.any():
             continue
-        w_idx, w_k = idx[win], k_o[win]
-        t_best[w_idx] = t_o[win]
-        cos_best[w_idx] = cos_o[win]
-        obj_best[w_idx] = m
-        sem_best[w_idx] = np.array([p.sem for p in o.prims], dtype=np.int32)[w_k]
-        refl_best[w_idx] = np.array([p.refl for p in o.prims])[w_k]
-        glass_best[w_idx] = np.array([p.glass for p in o.prims], dtype=bool)[w_k]
+        _take(o, m, idx[win], t_o[win], cos_o[win], k_o[win], t_best, cos_best, obj_best, sem_best, refl_best,
+              glass_best)
 
     n_first = np.bincount(obj_best + 1, minlength=M + 1)[1:].astype(np.int64)
 
