@@ -1,5 +1,5 @@
 /* Compiled kernels of delis: the radius-graph union-find (fixed reach, and a reach per point for
- * the adaptive segmenter) and the min-area box fit.
+ * the adaptive segmenter), the adaptive segmenter's splinter absorption and the min-area box fit.
  *
  * A plain CPython extension (no numpy headers): arrays come in through the buffer protocol,
  * C-contiguous, with the dtypes the Python wrappers in delis/segment/radius_graph.py and
@@ -219,6 +219,162 @@ fail:
     return NULL;
 }
 
+/* absorb_fragments(xyz, labels, ncl, radius, z_radius, reach_range, max_scale, small, reach, out)
+ * -> number of clusters after the joins.
+ * xyz (n, 3) float64; labels (n,) int64 cluster ids 0..ncl-1; out (n,) int64. A cluster of fewer
+ * than `small` points links to the cluster of the nearest point of another cluster, in the metric
+ * of the adaptive graph (x / radius, y / radius, z / z_radius), that lies closer than
+ * reach * max(s_i, s_j) (s = clip(BEV range / reach_range, 1, max_scale)); nearest over all the
+ * cluster's points; ties go to the smaller point index. The clusters joined by the links are
+ * numbered by their smallest old id, in order. Candidates come from a BEV grid (a counting sort
+ * of all points) searched as far as the largest reach a point pair can have there. */
+static PyObject *py_absorb(PyObject *self, PyObject *args) {
+    PyObject *o_xyz, *o_lab, *o_out;
+    Py_ssize_t ncl, small;
+    double radius, z_radius, reach_range, max_scale, reach;
+    buf_t bx, bl, bo;
+    bx.held = bl.held = bo.held = 0;
+    if (!PyArg_ParseTuple(args, "OOnddddndO", &o_xyz, &o_lab, &ncl, &radius, &z_radius, &reach_range, &max_scale,
+                          &small, &reach, &o_out))
+        return NULL;
+    if (get_buf(o_xyz, &bx, 8, 0, "xyz") || get_buf(o_lab, &bl, 8, 0, "labels") || get_buf(o_out, &bo, 8, 1, "out"))
+        goto fail;
+    if (!(radius > 0) || !(z_radius > 0) || !(reach_range > 0) || !(max_scale >= 1) || !(reach > 0) || ncl < 0) {
+        PyErr_SetString(PyExc_ValueError, "absorb_fragments: bad parameters");
+        goto fail;
+    }
+    {
+        const double *xyz = (const double *)bx.view.buf;
+        const int64_t *lab = (const int64_t *)bl.view.buf;
+        int64_t *out = (int64_t *)bo.view.buf;
+        Py_ssize_t n = bl.view.len / 8;
+        if (bx.view.len != n * 24 || bo.view.len != n * 8) {
+            PyErr_SetString(PyExc_ValueError, "absorb_fragments: array sizes do not agree");
+            goto fail;
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (lab[i] < 0 || lab[i] >= ncl) {
+                PyErr_SetString(PyExc_ValueError, "absorb_fragments: a label is outside 0..ncl-1");
+                goto fail;
+            }
+        Py_ssize_t result = ncl;
+        int64_t *counts = (int64_t *)calloc((size_t)(ncl > 0 ? ncl : 1), sizeof(int64_t));
+        if (!counts) { PyErr_NoMemory(); goto fail; }
+        for (Py_ssize_t i = 0; i < n; i++) counts[lab[i]]++;
+        Py_ssize_t n_small = 0;
+        for (Py_ssize_t i = 0; i < n; i++) n_small += counts[lab[i]] < small;
+        if (n == 0 || n_small == 0 || ncl < 2) {
+            for (Py_ssize_t i = 0; i < n; i++) out[i] = lab[i];
+            free(counts);
+            goto done;
+        }
+        double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double x = xyz[3 * i], y = xyz[3 * i + 1];
+            if (x < x0) x0 = x;
+            if (x > x1) x1 = x;
+            if (y < y0) y0 = y;
+            if (y > y1) y1 = y;
+        }
+        /* cells half the smallest reach wide; wider where the scene is so large that the grid
+         * would outgrow the points */
+        double h = 0.5 * reach * radius;
+        Py_ssize_t limit = 4 * n > 4096 ? 4 * n : 4096, nx, ny;
+        for (;;) {
+            double fx = floor((x1 - x0) / h) + 1, fy = floor((y1 - y0) / h) + 1;
+            if (fx * fy <= (double)limit) { nx = (Py_ssize_t)fx; ny = (Py_ssize_t)fy; break; }
+            h *= 2;
+        }
+        int64_t *cstart = (int64_t *)calloc((size_t)(nx * ny + 1), sizeof(int64_t));
+        int64_t *cell = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
+        int64_t *order = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
+        double *q = (double *)malloc(sizeof(double) * 4 * (size_t)n); /* scaled x y z, s */
+        int64_t *best_j = (int64_t *)malloc(sizeof(int64_t) * (size_t)ncl);
+        double *best_d = (double *)malloc(sizeof(double) * (size_t)ncl);
+        int64_t *parent = (int64_t *)malloc(sizeof(int64_t) * (size_t)ncl);
+        if (!cstart || !cell || !order || !q || !best_j || !best_d || !parent) {
+            free(counts); free(cstart); free(cell); free(order); free(q); free(best_j); free(best_d); free(parent);
+            PyErr_NoMemory();
+            goto fail;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        double ir = 1.0 / radius, iz = 1.0 / z_radius, far = reach * max_scale;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const double *p = xyz + 3 * i;
+            Py_ssize_t cx = (Py_ssize_t)((p[0] - x0) / h), cy = (Py_ssize_t)((p[1] - y0) / h);
+            if (cx >= nx) cx = nx - 1;
+            if (cy >= ny) cy = ny - 1;
+            cell[i] = cx * ny + cy;
+            cstart[cell[i] + 1]++;
+            double s = sqrt(p[0] * p[0] + p[1] * p[1]) / reach_range;
+            q[4 * i] = p[0] * ir; q[4 * i + 1] = p[1] * ir; q[4 * i + 2] = p[2] * iz;
+            q[4 * i + 3] = s < 1.0 ? 1.0 : (s > max_scale ? max_scale : s);
+        }
+        for (Py_ssize_t c = 0; c < nx * ny; c++) cstart[c + 1] += cstart[c];
+        for (Py_ssize_t i = 0; i < n; i++) order[cstart[cell[i]]++] = i; /* cstart[c] now ends cell c */
+        for (Py_ssize_t c = nx * ny; c > 0; c--) cstart[c] = cstart[c - 1];
+        cstart[0] = 0;
+        for (Py_ssize_t c = 0; c < ncl; c++) { best_j[c] = -1; best_d[c] = INFINITY; }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t li = lab[i];
+            if (counts[li] >= small) continue;
+            const double *qi = q + 4 * i;
+            /* a partner lies less than far * radius metres away (BEV), so its s is at most b */
+            double b = (sqrt(xyz[3 * i] * xyz[3 * i] + xyz[3 * i + 1] * xyz[3 * i + 1]) + far * radius) / reach_range;
+            b = b < 1.0 ? 1.0 : (b > max_scale ? max_scale : b);
+            double rmax = reach * b * radius; /* metres, BEV */
+            Py_ssize_t k = (Py_ssize_t)ceil(rmax / h);
+            Py_ssize_t cx = cell[i] / ny, cy = cell[i] % ny;
+            Py_ssize_t ax = cx - k < 0 ? 0 : cx - k, bx2 = cx + k >= nx ? nx - 1 : cx + k;
+            Py_ssize_t ay = cy - k < 0 ? 0 : cy - k, by2 = cy + k >= ny ? ny - 1 : cy + k;
+            double bd = best_d[li], pd = INFINITY; /* pd: this point's best */
+            int64_t pj = -1;
+            for (Py_ssize_t gx = ax; gx <= bx2; gx++) {
+                /* the smallest BEV gap to column gx, in cells */
+                Py_ssize_t ddx = gx < cx ? cx - gx - 1 : (gx > cx ? gx - cx - 1 : 0);
+                for (Py_ssize_t gy = ay; gy <= by2; gy++) {
+                    Py_ssize_t ddy = gy < cy ? cy - gy - 1 : (gy > cy ? gy - cy - 1 : 0);
+                    if ((double)(ddx * ddx + ddy * ddy) * h * h >= rmax * rmax) continue;
+                    Py_ssize_t g = gx * ny + gy;
+                    for (int64_t t = cstart[g]; t < cstart[g + 1]; t++) {
+                        int64_t j = order[t];
+                        if (lab[j] == li) continue;
+                        const double *qj = q + 4 * j;
+                        double dx = qi[0] - qj[0], dy = qi[1] - qj[1], dz = qi[2] - qj[2];
+                        double d2 = dx * dx + dy * dy + dz * dz;
+                        double s = qi[3] > qj[3] ? qi[3] : qj[3];
+                        if (d2 >= reach * reach * s * s) continue;
+                        if (d2 < pd || (d2 == pd && j < pj)) { pd = d2; pj = j; }
+                    }
+                }
+            }
+            if (pj >= 0 && pd < bd) { best_d[li] = pd; best_j[li] = pj; } /* ties: the earlier point */
+        }
+        for (Py_ssize_t c = 0; c < ncl; c++) parent[c] = c;
+        for (Py_ssize_t c = 0; c < ncl; c++) {
+            if (best_j[c] < 0) continue;
+            int64_t ra = find(parent, c), rb = find(parent, lab[best_j[c]]);
+            if (ra < rb) parent[rb] = ra; else if (rb < ra) parent[ra] = rb;
+        }
+        /* the root of every group is its smallest id; number the groups in that order */
+        Py_ssize_t next = 0;
+        for (Py_ssize_t c = 0; c < ncl; c++) {
+            int64_t r = find(parent, c);
+            best_j[c] = r == c ? next++ : best_j[r];
+        }
+        for (Py_ssize_t i = 0; i < n; i++) out[i] = best_j[lab[i]];
+        result = next;
+        Py_END_ALLOW_THREADS
+        free(counts); free(cstart); free(cell); free(order); free(q); free(best_j); free(best_d); free(parent);
+    done:
+        release(&bx); release(&bl); release(&bo);
+        return PyLong_FromSsize_t(result);
+    }
+fail:
+    release(&bx); release(&bl); release(&bo);
+    return NULL;
+}
+
 static inline double cross(const double *o, const double *a, const double *b) {
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
 }
@@ -316,6 +472,8 @@ static PyMethodDef methods[] = {
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
      "Radius-graph union-find with a reach per point (see delis/segment/adaptive.py)."},
+    {"absorb_fragments", py_absorb, METH_VARARGS,
+     "Join clusters of few points to their nearest cluster (see delis/segment/adaptive.py)."},
     {"fit_boxes_sorted", py_fit_boxes, METH_VARARGS, "Min-area BEV boxes of clusters sorted by (cluster, x, y)."},
     {NULL, NULL, 0, NULL},
 };

@@ -205,6 +205,75 @@ def test_absorb_joins_splinters_but_never_two_large_clusters():
     assert np.array_equal(absorb_fragments(pts, lab, 0.35, 0.35, 15.0, 2.5, small=0, reach=2.5), lab)
 
 
+def _absorb_reference(xyz, labels, radius, z_radius, reach_range, max_scale, small, reach):
+    """absorb_fragments by brute force: every small-cluster point against every point."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from delis.segment.adaptive import reach_scale
+
+    q = xyz[:, :3] / np.array([radius, radius, z_radius])
+    s = reach_scale(xyz, reach_range, max_scale)
+    counts = np.bincount(labels)
+    k = len(counts)
+    best = np.full(k, np.inf)
+    link = np.full(k, -1)
+    for i in np.flatnonzero(counts[labels] < small):  # in point order: ties go to the earlier point
+        d2 = ((q - q[i]) ** 2).sum(1)
+        ok = (labels != labels[i]) & (d2 < (reach * np.maximum(s, s[i])) ** 2)
+        if ok.any():
+            j = np.flatnonzero(ok)[np.argmin(d2[ok])]
+            if d2[j] < best[labels[i]]:
+                best[labels[i]], link[labels[i]] = d2[j], labels[j]
+    a = np.flatnonzero(link >= 0)
+    g = coo_matrix((np.ones(len(a)), (a, link[a])), shape=(k, k))
+    return connected_components(g, directed=False)[1][labels]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_absorb_matches_brute_force_on_scattered_splinters(seed):
+    # clumps of 1-30 points from 2 to 45 m out (the reach grows past reach_range), many of them
+    # splinters within reach of one or more larger clumps
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(120):
+        r, a = rng.uniform(2, 45), rng.uniform(-np.pi, np.pi)
+        c = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 1.0)])
+        parts.append(c + rng.normal(0, rng.uniform(0.02, 0.3), (int(rng.integers(1, 30)), 3)))
+    pts = np.concatenate(parts)
+    geo = (0.3, 0.35, 10.0, 3.0)
+    lab = adaptive_labels(pts, *geo)
+    out = absorb_fragments(pts, lab, *geo, small=10, reach=2.5)
+    ref = _absorb_reference(pts, lab, *geo, small=10, reach=2.5)
+    assert np.array_equal(out, ref)
+    assert out.max() < lab.max()  # something was joined
+
+
+def test_absorb_matches_brute_force_on_a_real_scan(object_root):
+    cfg = PipelineConfig()
+    scan = open_input(str(object_root))[0]
+    p = scan.points
+    from delis.crop import crop_mask
+
+    keep = ~ground_mask(p, cfg.ground) & crop_mask(p, cfg.crop, scan.calib, scan.path)
+    xyz = np.ascontiguousarray(p[keep, :3], dtype=np.float64)
+    sc = cfg.segment
+    geo = (sc.adaptive_radius, sc.adaptive_z_radius, sc.adaptive_reach_range, sc.adaptive_max_scale)
+    lab = adaptive_labels(xyz, *geo)
+    args = (sc.adaptive_absorb_points, sc.adaptive_absorb_reach)
+    out = absorb_fragments(xyz, lab, *geo, *args)
+    assert np.array_equal(out, _absorb_reference(xyz, lab, *geo, *args))
+    assert out.max() < lab.max() - 20
+
+
+def test_absorb_refuses_labels_out_of_range():
+    pts = np.zeros((3, 3))
+    from delis import _native
+
+    with pytest.raises(ValueError, match="outside"):
+        _native.absorb_fragments(pts, np.array([0, 1, 5]), 2, 0.3, 0.35, 10.0, 3.0, 10, 2.5, np.empty(3, np.int64))
+
+
 # --- over- and under-segmentation entropy (TRAVEL) ----------------------------------------------
 
 def test_segmentation_entropy_on_hand_worked_labels():

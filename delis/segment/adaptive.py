@@ -134,73 +134,22 @@ def absorb_fragments(xyz: np.ndarray, labels: np.ndarray, radius: float, z_radiu
     (a mirror, a wheel arch, two points of the roof): the splinters would be dropped by the size
     filter and cost the object its IoU.
 
-    Each small cluster links to one cluster only, its nearest, so a chain of links never joins
-    two clusters of ``small`` or more points: every joined group holds at most one of them.
-    (N,) int64 labels in, (N,) int64 labels out (0..C'-1).
+    Exactly: a point i of a small cluster and a point j of another cluster are partners when
+    ``|q_i - q_j| < reach * max(s_i, s_j)`` (q: x / radius, y / radius, z / z_radius; s the reach
+    scale of :func:`reach_scale`); the small cluster links to the cluster of its nearest partner
+    over all its points (ties: the lower point index). Each small cluster links to one cluster only,
+    so a chain of links never joins two clusters of ``small`` or more points: every joined group
+    holds at most one of them. Joined groups are numbered by their lowest old id, in order.
+    (N,) int64 labels 0..C-1 in, (N,) int64 labels out (0..C'-1). Compiled (``delis._native``): a
+    BEV grid over all points, searched from each small cluster's points as far as a partner can lie.
     """
     n = len(xyz)
     if n == 0 or small <= 1 or reach <= 0:
         return labels
-    counts = np.bincount(labels)
-    is_small = counts[labels] < small
-    if not is_small.any() or is_small.all() and len(counts) == 1:
-        return labels
-    from scipy.spatial import cKDTree
+    from .._native import absorb_fragments as _absorb
 
-    scale = 1.0 / np.array([radius, radius, z_radius])
-    far = reach * max_scale
-    # only points within reach * max(s_i, s_j) of a small cluster's point i can be its nearest.
-    # Horizontally that is under reach * radius * b_i metres, with b_i >= s_i, s_j the reach
-    # scale at i's range plus that distance: the points in the BEV cells (side reach * radius)
-    # within ceil(b_i) cells of i's cell (indices offset by _OFFSET: positive, so truncation
-    # is floor).
-    inv = 1.0 / (reach * radius)
-    cx = (xyz[:, 0] * inv + float(_OFFSET)).astype(np.int64)
-    cy = (xyz[:, 1] * inv + float(_OFFSET)).astype(np.int64)
-    sx, sy = cx[is_small], cy[is_small]
-    rho_small = np.sqrt(xyz[is_small, 0] ** 2 + xyz[is_small, 1] ** 2)
-    b = np.clip((rho_small + far * radius) / reach_range, 1.0, max_scale)
-    need = np.ceil(b - 1e-9).astype(np.int64)
-    w = int(np.ceil(max_scale))
-    x0, y0 = int(sx.min()) - w, int(sy.min()) - w
-    occ = np.zeros((int(sx.max()) - x0 + w + 1, int(sy.max()) - y0 + w + 1), dtype=bool)
-    for dx in range(-w, w + 1):
-        for dy in range(-w, w + 1):
-            m = need >= max(abs(dx), abs(dy))
-            occ[sx[m] - x0 + dx, sy[m] - y0 + dy] = True
-    ix, iy = cx - x0, cy - y0
-    inside = (ix >= 0) & (ix < occ.shape[0]) & (iy >= 0) & (iy < occ.shape[1])
-    cand = np.flatnonzero(inside)
-    cand = cand[occ[ix[cand], iy[cand]]]
-    tree = cKDTree(xyz[cand, :3] * scale, leafsize=32, balanced_tree=False, compact_nodes=False)
-    src = np.flatnonzero(is_small)
-    q_src = xyz[src, :3] * scale
-    k = min(small + 6, len(cand))  # a small cluster has < small points, so its nearest other is among these
-    dist, nb = tree.query(q_src, k=k, distance_upper_bound=far)
-    if k == 1:
-        dist, nb = dist[:, None], nb[:, None]
-    ok = np.isfinite(dist)
-    nbc = cand[np.where(ok, nb, 0)]
-    s_src = reach_scale(xyz[src], reach_range, max_scale)
-    s_nb = reach_scale(xyz[nbc.ravel()], reach_range, max_scale).reshape(nbc.shape)
-    other = ok & (labels[nbc] != labels[src][:, None]) & (dist < reach * np.maximum(s_src[:, None], s_nb))
-    # the nearest other-cluster point of each small-cluster point, then the nearest per cluster
-    d = np.where(other, dist, np.inf)
-    j = d.argmin(1)
-    best_d = d[np.arange(len(src)), j]
-    has = np.isfinite(best_d)
-    if not has.any():
-        return labels
-    from_c = labels[src][has]
-    to_c = labels[nbc[np.arange(len(src)), j]][has]
-    bd = best_d[has]
-    order = np.lexsort((bd, from_c))
-    first = np.r_[True, from_c[order][1:] != from_c[order][:-1]]
-    a, b = from_c[order][first], to_c[order][first]
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    k_cl = len(counts)
-    g = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(k_cl, k_cl))
-    _, comp = connected_components(g, directed=False)
-    return comp[labels].astype(np.int64)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    out = np.empty(n, dtype=np.int64)
+    _absorb(np.ascontiguousarray(xyz[:, :3], dtype=np.float64), lab, int(lab.max()) + 1, float(radius),
+            float(z_radius), float(reach_range), float(max_scale), int(small), float(reach), out)
+    return out
