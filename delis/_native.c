@@ -1,5 +1,6 @@
 /* Compiled kernels of delis: the radius-graph union-find (fixed reach, and a reach per point for
- * the adaptive segmenter), the adaptive segmenter's splinter absorption and the min-area box fit.
+ * the adaptive segmenter), the adaptive segmenter's splinter absorption, the sector ground's
+ * per-bin sums and heights, and the min-area box fit.
  *
  * A plain CPython extension (no numpy headers): arrays come in through the buffer protocol,
  * C-contiguous, with the dtypes the Python wrappers in delis/segment/radius_graph.py and
@@ -375,6 +376,131 @@ fail:
     return NULL;
 }
 
+/* ground_seed_sums(x, y, z, bins, nb, n_lowest, seed_band, sums)
+ * x, y, z (n,) float32; bins (n,) int64 in 0..nb-1; sums (nb, 9) float64 output: per bin, over
+ * its seeds (the points below the mean z of its n_lowest lowest points + seed_band), the count and
+ * the sums of x, y, z, x*x, x*y, y*y, x*z, y*z (products in float32, sums in float64, in point
+ * order), the least-squares plane's normal equations (see delis/ground.py). The arithmetic is
+ * numpy's, step by step, so that the planes are the same to the last bit. */
+static PyObject *py_ground_sums(PyObject *self, PyObject *args) {
+    PyObject *o_x, *o_y, *o_z, *o_b, *o_s;
+    Py_ssize_t nb, k;
+    double band;
+    buf_t bx, by, bz, bb, bs;
+    bx.held = by.held = bz.held = bb.held = bs.held = 0;
+    if (!PyArg_ParseTuple(args, "OOOOnndO", &o_x, &o_y, &o_z, &o_b, &nb, &k, &band, &o_s)) return NULL;
+    if (get_buf(o_x, &bx, 4, 0, "x") || get_buf(o_y, &by, 4, 0, "y") || get_buf(o_z, &bz, 4, 0, "z") ||
+        get_buf(o_b, &bb, 8, 0, "bins") || get_buf(o_s, &bs, 8, 1, "sums"))
+        goto fail;
+    {
+        const float *x = (const float *)bx.view.buf, *y = (const float *)by.view.buf, *z = (const float *)bz.view.buf;
+        const int64_t *b = (const int64_t *)bb.view.buf;
+        double *sums = (double *)bs.view.buf;
+        Py_ssize_t n = bz.view.len / 4;
+        if (bx.view.len != n * 4 || by.view.len != n * 4 || bb.view.len != n * 8 || nb < 1 ||
+            bs.view.len != nb * 72 || k < 1) {
+            PyErr_SetString(PyExc_ValueError, "ground_seed_sums: array sizes do not agree");
+            goto fail;
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (b[i] < 0 || b[i] >= nb) {
+                PyErr_SetString(PyExc_ValueError, "ground_seed_sums: a bin is outside 0..nb-1");
+                goto fail;
+            }
+        float *low = (float *)malloc(sizeof(float) * (size_t)nb * (size_t)k); /* each bin's k lowest, ascending */
+        int64_t *cnt = (int64_t *)calloc((size_t)nb, sizeof(int64_t));
+        double *lpr = (double *)malloc(sizeof(double) * (size_t)nb);
+        if (!low || !cnt || !lpr) { free(low); free(cnt); free(lpr); PyErr_NoMemory(); goto fail; }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c = b[i];
+            float v = z[i], *l = low + c * k;
+            int64_t m = cnt[c] < k ? cnt[c] : k;
+            cnt[c]++;
+            if (m == k && !(v < l[k - 1])) continue;
+            int64_t j = m == k ? k - 1 : m; /* insertion into the sorted run */
+            while (j > 0 && l[j - 1] > v) { l[j] = l[j - 1]; j--; }
+            l[j] = v;
+        }
+        for (Py_ssize_t c = 0; c < nb; c++) {
+            int64_t m = cnt[c] < k ? cnt[c] : k;
+            double s = 0.0;
+            for (int64_t j = 0; j < m; j++) s += (double)low[c * k + j];
+            lpr[c] = s / (double)(m > 1 ? m : 1);
+        }
+        for (Py_ssize_t q = 0; q < nb * 9; q++) sums[q] = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c = b[i];
+            if (!((double)z[i] < lpr[c] + band)) continue;
+            float xi = x[i], yi = y[i], zi = z[i];
+            float xx = xi * xi, xy = xi * yi, yy = yi * yi, xz = xi * zi, yz = yi * zi;
+            double *o = sums + 9 * c;
+            o[0] += 1.0; o[1] += (double)xi; o[2] += (double)yi; o[3] += (double)zi;
+            o[4] += (double)xx; o[5] += (double)xy; o[6] += (double)yy; o[7] += (double)xz; o[8] += (double)yz;
+        }
+        Py_END_ALLOW_THREADS
+        free(low); free(cnt); free(lpr);
+    }
+    release(&bx); release(&by); release(&bz); release(&bb); release(&bs);
+    Py_RETURN_NONE;
+fail:
+    release(&bx); release(&by); release(&bz); release(&bb); release(&bs);
+    return NULL;
+}
+
+/* ground_heights(x, y, z, bins, coef, use_plane, flat, distance, out)
+ * out (n,) uint8: 1 where the point lies less than `distance` above its bin's ground: the plane
+ * coef (nb, 3) float64 (z = a x + b y + c) where use_plane (nb,) uint8, else the flat height
+ * flat (nb,) float64. numpy's arithmetic (float64, left to right). */
+static PyObject *py_ground_heights(PyObject *self, PyObject *args) {
+    PyObject *o_x, *o_y, *o_z, *o_b, *o_c, *o_u, *o_f, *o_out;
+    double dist;
+    buf_t bx, by, bz, bb, bc, bu, bf, bo;
+    bx.held = by.held = bz.held = bb.held = bc.held = bu.held = bf.held = bo.held = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOOdO", &o_x, &o_y, &o_z, &o_b, &o_c, &o_u, &o_f, &dist, &o_out)) return NULL;
+    if (get_buf(o_x, &bx, 4, 0, "x") || get_buf(o_y, &by, 4, 0, "y") || get_buf(o_z, &bz, 4, 0, "z") ||
+        get_buf(o_b, &bb, 8, 0, "bins") || get_buf(o_c, &bc, 8, 0, "coef") || get_buf(o_u, &bu, 1, 0, "use_plane") ||
+        get_buf(o_f, &bf, 8, 0, "flat") || get_buf(o_out, &bo, 1, 1, "out"))
+        goto fail;
+    {
+        const float *x = (const float *)bx.view.buf, *y = (const float *)by.view.buf, *z = (const float *)bz.view.buf;
+        const int64_t *b = (const int64_t *)bb.view.buf;
+        const double *coef = (const double *)bc.view.buf, *flat = (const double *)bf.view.buf;
+        const uint8_t *use = (const uint8_t *)bu.view.buf;
+        uint8_t *out = (uint8_t *)bo.view.buf;
+        Py_ssize_t n = bz.view.len / 4, nb = bf.view.len / 8;
+        if (bx.view.len != n * 4 || by.view.len != n * 4 || bb.view.len != n * 8 || bo.view.len != n ||
+            bc.view.len != nb * 24 || bu.view.len != nb) {
+            PyErr_SetString(PyExc_ValueError, "ground_heights: array sizes do not agree");
+            goto fail;
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (b[i] < 0 || b[i] >= nb) {
+                PyErr_SetString(PyExc_ValueError, "ground_heights: a bin is outside 0..nb-1");
+                goto fail;
+            }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c = b[i];
+            double h;
+            if (use[c]) {
+                const double *cf = coef + 3 * c;
+                volatile double ax = cf[0] * (double)x[i], by_ = cf[1] * (double)y[i]; /* no fused multiply-add */
+                h = (double)z[i] - ((ax + by_) + cf[2]);
+            } else {
+                h = (double)z[i] - flat[c];
+            }
+            out[i] = h < dist;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release(&bx); release(&by); release(&bz); release(&bb); release(&bc); release(&bu); release(&bf); release(&bo);
+    Py_RETURN_NONE;
+fail:
+    release(&bx); release(&by); release(&bz); release(&bb); release(&bc); release(&bu); release(&bf); release(&bo);
+    return NULL;
+}
+
 static inline double cross(const double *o, const double *a, const double *b) {
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
 }
@@ -474,6 +600,9 @@ static PyMethodDef methods[] = {
      "Radius-graph union-find with a reach per point (see delis/segment/adaptive.py)."},
     {"absorb_fragments", py_absorb, METH_VARARGS,
      "Join clusters of few points to their nearest cluster (see delis/segment/adaptive.py)."},
+    {"ground_seed_sums", py_ground_sums, METH_VARARGS,
+     "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
+    {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
     {"fit_boxes_sorted", py_fit_boxes, METH_VARARGS, "Min-area BEV boxes of clusters sorted by (cluster, x, y)."},
     {NULL, NULL, 0, NULL},
 };

@@ -66,37 +66,28 @@ def _ring_edges(cfg: GroundConfig) -> np.ndarray:
     return cfg.max_range * (np.linspace(0.0, 1.0, cfg.n_rings + 1) ** 2)
 
 
-def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+def _bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig) -> np.ndarray:
+    """(N,) int64 polar bin of every point: ring * n_sectors + sector."""
     r = np.sqrt(x * x + y * y)
-    edges = _ring_edges(cfg)
     # the inverse of the square-root spacing, instead of a search over the edges
     ring = np.minimum((cfg.n_rings * np.sqrt(r / cfg.max_range)).astype(np.int64), cfg.n_rings - 1)
     sector = ((np.arctan2(y, x) + np.pi) * (cfg.n_sectors / (2 * np.pi))).astype(np.int64) % cfg.n_sectors
+    return ring * cfg.n_sectors + sector
+
+
+def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
+    from ._native import ground_heights, ground_seed_sums
+
+    x, y, z = (np.ascontiguousarray(p[:, d]) for d in range(3))
+    edges = _ring_edges(cfg)
     nb = cfg.n_rings * cfg.n_sectors
-    b = ring * cfg.n_sectors + sector
+    b = _bins(x, y, cfg)
 
-    # points sorted by bin, then z: the lowest points of each bin are its first
-    # (a float sort on z, then a stable radix sort on the small bin index: twice as fast as lexsort)
-    oz = np.argsort(z)
-    bin_type = np.int16 if nb < 2 ** 15 else np.int64
-    order = oz[np.argsort(b[oz].astype(bin_type), kind="stable")]
-    bs, zs = b[order], z[order]
-    starts = np.searchsorted(bs, np.arange(nb))
-    counts = np.bincount(b, minlength=nb)
-    rank = np.arange(len(bs)) - starts[bs]
-    low = rank < cfg.n_lowest
-    lpr_sum = np.bincount(bs[low], weights=zs[low], minlength=nb)
-    lpr = lpr_sum / np.maximum(np.minimum(counts, cfg.n_lowest), 1)
-
-    # seeds and their least-squares planes, all bins at once
-    seed = z < lpr[b] + cfg.seed_band
-    sb = b[seed]
-    xs, ys, zz = x[seed], y[seed], z[seed]
-    S = lambda w: np.bincount(sb, weights=w, minlength=nb)  # noqa: E731
-    n = S(np.ones_like(xs))
-    sx, sy, sz = S(xs), S(ys), S(zz)
-    sxx, sxy, syy, sxz, syz = S(xs * xs), S(xs * ys), S(ys * ys), S(xs * zz), S(ys * zz)
+    # per bin: the seeds (below the mean z of the n_lowest lowest points + seed_band) and the sums
+    # of their least-squares plane's normal equations (compiled: one pass, no sort)
+    sums = np.empty((nb, 9))
+    ground_seed_sums(x, y, z, b, nb, int(cfg.n_lowest), float(cfg.seed_band), sums)
+    n, sx, sy, sz, sxx, sxy, syy, sxz, syz = sums.T
     A = np.stack([np.stack([sxx, sxy, sx], -1), np.stack([sxy, syy, sy], -1), np.stack([sx, sy, n], -1)], -2)
     rhs = np.stack([sxz, syz, sz], -1)
     A = A + np.eye(3) * 1e-6
@@ -125,5 +116,7 @@ def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
         flat_h[sl] = ref
         ref = np.where(ok, plane_h[sl], ref)
 
-    height = np.where(use_plane[b], z - (coef[b, 0] * x + coef[b, 1] * y + coef[b, 2]), z - flat_h[b])
-    return height < cfg.distance
+    # a point is ground when it lies less than `distance` above its bin's plane (or flat height)
+    out = np.empty(len(z), dtype=bool)
+    ground_heights(x, y, z, b, coef, use_plane, flat_h, float(cfg.distance), out.view(np.uint8))
+    return out
