@@ -505,92 +505,128 @@ static inline double cross(const double *o, const double *a, const double *b) {
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
 }
 
-/* fit_boxes_sorted(p, starts, out)
- * p (n, 3) float64 sorted by cluster, then x, then y; starts (k+1,) cluster ranges; out (k, 7)
- * float64: x y z l w h yaw, the smallest-area BEV rectangle (one side lies on a hull edge) and
- * the z extent, l >= w, yaw in [-pi/2, pi/2). */
-static PyObject *py_fit_boxes(PyObject *self, PyObject *args) {
-    PyObject *o_p, *o_starts, *o_out;
-    buf_t bp, bs, bo;
-    bp.held = bs.held = bo.held = 0;
-    if (!PyArg_ParseTuple(args, "OOO", &o_p, &o_starts, &o_out)) return NULL;
-    if (get_buf(o_p, &bp, 8, 0, "p") || get_buf(o_starts, &bs, 8, 0, "starts") ||
-        get_buf(o_out, &bo, 8, 1, "out"))
+/* fit_sorted(p, starts, k, out, hull): p (n, 3) sorted by cluster, then x, then y; starts (k+1,)
+ * cluster ranges; out (k, 7): x y z l w h yaw, the smallest-area BEV rectangle (one side lies on a
+ * hull edge) and the z extent, l >= w, yaw in [-pi/2, pi/2); hull: scratch of 2 (2n + 2) doubles. */
+static void fit_sorted(const double *p, const int64_t *starts, Py_ssize_t k, double *out, double *hull) {
+    for (Py_ssize_t c = 0; c < k; c++) {
+        int64_t s = starts[c], e = starts[c + 1];
+        double *o = out + 7 * c;
+        for (int q = 0; q < 7; q++) o[q] = 0.0;
+        if (e <= s) continue;
+        double z0 = p[3 * s + 2], z1 = z0;
+        for (int64_t i = s; i < e; i++) {
+            double z = p[3 * i + 2];
+            if (z < z0) z0 = z;
+            if (z > z1) z1 = z;
+        }
+        /* Andrew's monotone chain */
+        int64_t h = 0;
+        for (int64_t i = s; i < e; i++) {
+            while (h >= 2 && cross(hull + 2 * (h - 2), hull + 2 * (h - 1), p + 3 * i) <= 0) h--;
+            hull[2 * h] = p[3 * i]; hull[2 * h + 1] = p[3 * i + 1]; h++;
+        }
+        int64_t lo = h + 1;
+        for (int64_t i = e - 2; i >= s; i--) {
+            while (h >= lo && cross(hull + 2 * (h - 2), hull + 2 * (h - 1), p + 3 * i) <= 0) h--;
+            hull[2 * h] = p[3 * i]; hull[2 * h + 1] = p[3 * i + 1]; h++;
+        }
+        if (h > 1) h--; /* the last point repeats the first */
+        double best = INFINITY, ba = 0, bu0 = 0, bu1 = 0, bv0 = 0, bv1 = 0;
+        for (int64_t j = 0; j < h; j++) {
+            double dx = hull[2 * ((j + 1) % h)] - hull[2 * j];
+            double dy = hull[2 * ((j + 1) % h) + 1] - hull[2 * j + 1];
+            if (dx == 0.0 && dy == 0.0 && h > 1) continue;
+            double a = h > 1 ? atan2(dy, dx) : 0.0, ca = cos(a), sa = sin(a);
+            double u0 = INFINITY, u1 = -INFINITY, v0 = INFINITY, v1 = -INFINITY;
+            for (int64_t q = 0; q < h; q++) {
+                double u = ca * hull[2 * q] + sa * hull[2 * q + 1];
+                double v = -sa * hull[2 * q] + ca * hull[2 * q + 1];
+                if (u < u0) u0 = u;
+                if (u > u1) u1 = u;
+                if (v < v0) v0 = v;
+                if (v > v1) v1 = v;
+            }
+            double area = (u1 - u0) * (v1 - v0);
+            /* ties (collinear clusters have zero area): take the longer rectangle */
+            if (area < best - 1e-12 || (fabs(area - best) <= 1e-12 && (u1 - u0) > (bu1 - bu0))) {
+                best = area; ba = a; bu0 = u0; bu1 = u1; bv0 = v0; bv1 = v1;
+            }
+        }
+        double l = bu1 - bu0, w = bv1 - bv0, a = ba;
+        double uc = 0.5 * (bu0 + bu1), vc = 0.5 * (bv0 + bv1), ca = cos(ba), sa = sin(ba);
+        if (w > l) { double t = l; l = w; w = t; a += M_PI / 2; }
+        o[0] = ca * uc - sa * vc;
+        o[1] = sa * uc + ca * vc;
+        o[2] = 0.5 * (z0 + z1);
+        o[3] = l; o[4] = w; o[5] = z1 - z0;
+        double y = fmod(a + M_PI / 2, M_PI);
+        if (y < 0) y += M_PI;
+        o[6] = y - M_PI / 2;
+    }
+}
+
+typedef struct { double x, y, z; int64_t i; } pt_t;
+
+static int cmp_xy(const void *a, const void *b) {
+    const pt_t *p = (const pt_t *)a, *q = (const pt_t *)b;
+    if (p->x != q->x) return p->x < q->x ? -1 : 1;
+    if (p->y != q->y) return p->y < q->y ? -1 : 1;
+    return (p->i > q->i) - (p->i < q->i);
+}
+
+/* fit_boxes(p, labels, k, out)
+ * p (n, 3) float64; labels (n,) int64, clusters 0..k-1 (others ignored); out (k, 7) float64: the
+ * boxes of fit_sorted, with the sort by (cluster, x, y, index) done here: a counting sort
+ * by cluster, then one small sort per cluster. */
+static PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_l, *o_out;
+    Py_ssize_t k;
+    buf_t bp, bl, bo;
+    bp.held = bl.held = bo.held = 0;
+    if (!PyArg_ParseTuple(args, "OOnO", &o_p, &o_l, &k, &o_out)) return NULL;
+    if (get_buf(o_p, &bp, 8, 0, "p") || get_buf(o_l, &bl, 8, 0, "labels") || get_buf(o_out, &bo, 8, 1, "out"))
         goto fail;
     {
         const double *p = (const double *)bp.view.buf;
-        const int64_t *starts = (const int64_t *)bs.view.buf;
+        const int64_t *lab = (const int64_t *)bl.view.buf;
         double *out = (double *)bo.view.buf;
-        Py_ssize_t n = bp.view.len / 24, k = bs.view.len / 8 - 1;
-        if (k < 0 || bo.view.len != k * 56 || (k > 0 && starts[k] > n)) {
+        Py_ssize_t n = bl.view.len / 8;
+        if (k < 0 || bp.view.len != n * 24 || bo.view.len != k * 56) {
             PyErr_SetString(PyExc_ValueError, "fit_boxes: array sizes do not agree");
             goto fail;
         }
+        int64_t *starts = (int64_t *)calloc((size_t)k + 2, sizeof(int64_t));
+        pt_t *sp = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n > 0 ? n : 1));
+        double *sorted = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
         double *hull = (double *)malloc(sizeof(double) * 2 * (size_t)(2 * n + 2));
-        if (!hull) { PyErr_NoMemory(); goto fail; }
-        Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t c = 0; c < k; c++) {
-            int64_t s = starts[c], e = starts[c + 1];
-            double *o = out + 7 * c;
-            for (int q = 0; q < 7; q++) o[q] = 0.0;
-            if (e <= s) continue;
-            double z0 = p[3 * s + 2], z1 = z0;
-            for (int64_t i = s; i < e; i++) {
-                double z = p[3 * i + 2];
-                if (z < z0) z0 = z;
-                if (z > z1) z1 = z;
-            }
-            /* Andrew's monotone chain */
-            int64_t h = 0;
-            for (int64_t i = s; i < e; i++) {
-                while (h >= 2 && cross(hull + 2 * (h - 2), hull + 2 * (h - 1), p + 3 * i) <= 0) h--;
-                hull[2 * h] = p[3 * i]; hull[2 * h + 1] = p[3 * i + 1]; h++;
-            }
-            int64_t lo = h + 1;
-            for (int64_t i = e - 2; i >= s; i--) {
-                while (h >= lo && cross(hull + 2 * (h - 2), hull + 2 * (h - 1), p + 3 * i) <= 0) h--;
-                hull[2 * h] = p[3 * i]; hull[2 * h + 1] = p[3 * i + 1]; h++;
-            }
-            if (h > 1) h--; /* the last point repeats the first */
-            double best = INFINITY, ba = 0, bu0 = 0, bu1 = 0, bv0 = 0, bv1 = 0;
-            for (int64_t j = 0; j < h; j++) {
-                double dx = hull[2 * ((j + 1) % h)] - hull[2 * j];
-                double dy = hull[2 * ((j + 1) % h) + 1] - hull[2 * j + 1];
-                if (dx == 0.0 && dy == 0.0 && h > 1) continue;
-                double a = h > 1 ? atan2(dy, dx) : 0.0, ca = cos(a), sa = sin(a);
-                double u0 = INFINITY, u1 = -INFINITY, v0 = INFINITY, v1 = -INFINITY;
-                for (int64_t q = 0; q < h; q++) {
-                    double u = ca * hull[2 * q] + sa * hull[2 * q + 1];
-                    double v = -sa * hull[2 * q] + ca * hull[2 * q + 1];
-                    if (u < u0) u0 = u;
-                    if (u > u1) u1 = u;
-                    if (v < v0) v0 = v;
-                    if (v > v1) v1 = v;
-                }
-                double area = (u1 - u0) * (v1 - v0);
-                /* ties (collinear clusters have zero area): take the longer rectangle */
-                if (area < best - 1e-12 || (fabs(area - best) <= 1e-12 && (u1 - u0) > (bu1 - bu0))) {
-                    best = area; ba = a; bu0 = u0; bu1 = u1; bv0 = v0; bv1 = v1;
-                }
-            }
-            double l = bu1 - bu0, w = bv1 - bv0, a = ba;
-            double uc = 0.5 * (bu0 + bu1), vc = 0.5 * (bv0 + bv1), ca = cos(ba), sa = sin(ba);
-            if (w > l) { double t = l; l = w; w = t; a += M_PI / 2; }
-            o[0] = ca * uc - sa * vc;
-            o[1] = sa * uc + ca * vc;
-            o[2] = 0.5 * (z0 + z1);
-            o[3] = l; o[4] = w; o[5] = z1 - z0;
-            double y = fmod(a + M_PI / 2, M_PI);
-            if (y < 0) y += M_PI;
-            o[6] = y - M_PI / 2;
+        if (!starts || !sp || !sorted || !hull) {
+            free(starts); free(sp); free(sorted); free(hull);
+            PyErr_NoMemory();
+            goto fail;
         }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (lab[i] >= 0 && lab[i] < k) starts[lab[i] + 2]++;
+        for (Py_ssize_t c = 0; c < k; c++) starts[c + 2] += starts[c + 1];
+        for (Py_ssize_t i = 0; i < n; i++) { /* starts[c + 1] is the next free slot of cluster c */
+            int64_t c = lab[i];
+            if (c < 0 || c >= k) continue;
+            pt_t *t = sp + starts[c + 1]++;
+            t->x = p[3 * i]; t->y = p[3 * i + 1]; t->z = p[3 * i + 2]; t->i = i;
+        }
+        for (Py_ssize_t c = 0; c < k; c++) qsort(sp + starts[c], (size_t)(starts[c + 1] - starts[c]), sizeof(pt_t), cmp_xy);
+        for (Py_ssize_t t = 0; t < starts[k]; t++) {
+            sorted[3 * t] = sp[t].x; sorted[3 * t + 1] = sp[t].y; sorted[3 * t + 2] = sp[t].z;
+        }
+        fit_sorted(sorted, starts, k, out, hull);
         Py_END_ALLOW_THREADS
-        free(hull);
+        free(starts); free(sp); free(sorted); free(hull);
     }
-    release(&bp); release(&bs); release(&bo);
+    release(&bp); release(&bl); release(&bo);
     Py_RETURN_NONE;
 fail:
-    release(&bp); release(&bs); release(&bo);
+    release(&bp); release(&bl); release(&bo);
     return NULL;
 }
 
@@ -603,7 +639,7 @@ static PyMethodDef methods[] = {
     {"ground_seed_sums", py_ground_sums, METH_VARARGS,
      "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
-    {"fit_boxes_sorted", py_fit_boxes, METH_VARARGS, "Min-area BEV boxes of clusters sorted by (cluster, x, y)."},
+    {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -75,19 +75,14 @@ def fit_boxes(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
     The BEV rectangle is the smallest-area one around the cluster's convex hull (exact: one
     side of the minimum rectangle lies on a hull edge); the z extent is the points' min..max.
     Returns (k, 7) ``(x, y, z, l, w, h, yaw)`` with ``l >= w`` and yaw in [-pi/2, pi/2).
-    Hull and calipers run in one compiled pass over all clusters (C, ``delis/_native.c``).
+    The sort by cluster, x and y, the hull and the calipers run in one compiled pass over all
+    clusters (C, ``delis/_native.c``).
     """
-    p = np.asarray(points)[:, :3]
-    labels = np.asarray(labels)
-    sel = np.flatnonzero((labels >= 0) & (labels < k))
-    # sorted by cluster, then x, then y: what the monotone-chain hull needs
-    order = sel[np.lexsort((p[sel, 1], p[sel, 0], labels[sel]))]
-    lab = labels[order]
-    starts = np.searchsorted(lab, np.arange(k + 1))
-    from ._native import fit_boxes_sorted
+    from ._native import fit_boxes as _fit
 
     out = np.empty((k, 7))
-    fit_boxes_sorted(np.ascontiguousarray(p[order], dtype=np.float64), starts.astype(np.int64), out)
+    _fit(np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64),
+         np.ascontiguousarray(labels, dtype=np.int64), int(k), out)
     return out
 
 

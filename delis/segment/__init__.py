@@ -108,7 +108,7 @@ def filter_clusters(xyz: np.ndarray, labels: np.ndarray, cfg: SegmentConfig) -> 
     k = len(counts)
     order = np.argsort(inv.astype(np.int16) if k < 2 ** 15 else inv, kind="stable")
     starts = np.r_[0, np.cumsum(counts)[:-1]]
-    pts = xyz[valid][order]
+    pts = xyz[np.flatnonzero(valid)[order]]  # one gather, not two
     lo = np.minimum.reduceat(pts, starts, axis=0)
     hi = np.maximum.reduceat(pts, starts, axis=0)
     ext = hi - lo
