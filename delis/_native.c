@@ -1,6 +1,6 @@
 /* Compiled kernels of delis: the radius-graph union-find (fixed reach, and a reach per point for
  * the adaptive segmenter), the adaptive segmenter's splinter absorption, the sector ground's
- * per-bin sums and heights, and the min-area box fit.
+ * per-bin sums and heights, the min-area box fit and the shape classifier's trees.
  *
  * A plain CPython extension (no numpy headers): arrays come in through the buffer protocol,
  * C-contiguous, with the dtypes the Python wrappers in delis/segment/radius_graph.py and
@@ -630,6 +630,76 @@ fail:
     return NULL;
 }
 
+/* tree_raw(X, feature, threshold, left, right, missing_left, is_leaf, value, roots, tree_class, out)
+ * Gradient-boosted trees (scikit-learn's HistGradientBoosting layout, exported by
+ * delis/model/shape.py): X (k, f) float64; per node (all trees' nodes in one table): feature
+ * int64, threshold float64 (x <= threshold goes left; NaN goes left where missing_left), left,
+ * right int64 (node indices into the table), is_leaf uint8, value float64; roots (t,) int64 the
+ * root node of each tree, tree_class (t,) int64 the output column it adds to; out (k, c) float64
+ * (holding the baseline) gets every tree's leaf value added. */
+static PyObject *py_tree_raw(PyObject *self, PyObject *args) {
+    PyObject *o[11];
+    buf_t b[11];
+    for (int q = 0; q < 11; q++) b[q].held = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9],
+                          &o[10]))
+        return NULL;
+    static const Py_ssize_t size[11] = {8, 8, 8, 8, 8, 1, 1, 8, 8, 8, 8};
+    static const char *name[11] = {"X", "feature", "threshold", "left", "right", "missing_left", "is_leaf", "value",
+                                   "roots", "tree_class", "out"};
+    for (int q = 0; q < 11; q++)
+        if (get_buf(o[q], &b[q], size[q], q == 10, name[q])) goto fail;
+    {
+        const double *X = (const double *)b[0].view.buf;
+        const int64_t *feat = (const int64_t *)b[1].view.buf;
+        const double *thr = (const double *)b[2].view.buf;
+        const int64_t *left = (const int64_t *)b[3].view.buf, *right = (const int64_t *)b[4].view.buf;
+        const uint8_t *mleft = (const uint8_t *)b[5].view.buf, *leaf = (const uint8_t *)b[6].view.buf;
+        const double *val = (const double *)b[7].view.buf;
+        const int64_t *roots = (const int64_t *)b[8].view.buf, *tcls = (const int64_t *)b[9].view.buf;
+        double *out = (double *)b[10].view.buf;
+        Py_ssize_t nn = b[1].view.len / 8, nt = b[8].view.len / 8;
+        if (b[2].view.len != nn * 8 || b[3].view.len != nn * 8 || b[4].view.len != nn * 8 || b[5].view.len != nn ||
+            b[6].view.len != nn || b[7].view.len != nn * 8 || b[9].view.len != nt * 8 || b[0].view.ndim != 2 ||
+            b[10].view.ndim != 2 || b[0].view.shape[0] != b[10].view.shape[0]) {
+            PyErr_SetString(PyExc_ValueError, "tree_raw: array sizes do not agree");
+            goto fail;
+        }
+        Py_ssize_t k = b[0].view.shape[0], nf = b[0].view.shape[1], nc = b[10].view.shape[1];
+        for (Py_ssize_t t = 0; t < nt; t++)
+            if (roots[t] < 0 || roots[t] >= nn || tcls[t] < 0 || tcls[t] >= nc) {
+                PyErr_SetString(PyExc_ValueError, "tree_raw: a root or class is out of range");
+                goto fail;
+            }
+        for (Py_ssize_t j = 0; j < nn; j++)
+            if (!leaf[j] && (feat[j] < 0 || feat[j] >= nf || left[j] < 0 || left[j] >= nn || right[j] < 0 ||
+                             right[j] >= nn || left[j] <= j || right[j] <= j)) {
+                PyErr_SetString(PyExc_ValueError, "tree_raw: a node's feature or children are out of range");
+                goto fail;
+            }
+        Py_BEGIN_ALLOW_THREADS
+        /* tree by tree: one tree's nodes stay in the cache while every row walks it */
+        for (Py_ssize_t t = 0; t < nt; t++) {
+            int64_t root = roots[t], c = tcls[t];
+            for (Py_ssize_t r = 0; r < k; r++) {
+                const double *x = X + r * nf;
+                int64_t j = root;
+                while (!leaf[j]) {
+                    double v = x[feat[j]];
+                    j = (v != v) ? (mleft[j] ? left[j] : right[j]) : (v <= thr[j] ? left[j] : right[j]);
+                }
+                out[r * nc + c] += val[j];
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int q = 0; q < 11; q++) release(&b[q]);
+    Py_RETURN_NONE;
+fail:
+    for (int q = 0; q < 11; q++) release(&b[q]);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
@@ -639,6 +709,7 @@ static PyMethodDef methods[] = {
     {"ground_seed_sums", py_ground_sums, METH_VARARGS,
      "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
+    {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/model/shape.py)."},
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {NULL, NULL, 0, NULL},
 };

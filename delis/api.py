@@ -88,7 +88,8 @@ class Detector:
         :meth:`classify` or :meth:`detect` (segmenting alone never loads torch).
     threads: torch CPU threads (None: 1, as ``delis run``; the scores' last bits depend on the
         thread count). misc_bias: added to the Misc logit
-        (None: the model's own). complete_boxes: grow Car/Pedestrian/Cyclist boxes to their
+        (None: the model's own). shape_model: combine the PointNet with the bundled shape model
+        (True, ``--shape-model``, default), with the one at a path, or not (False). complete_boxes: grow Car/Pedestrian/Cyclist boxes to their
         class's size away from the sensor (``--complete-boxes``, default) or keep the fitted ones.
     **options: the pipeline options of ``delis segment``/``run`` under their flag names
         (``method="hdbscan"``, ``radius=0.3``, ``ground="z"``, ``z_cut=-1.6``, ``camera_fov=True``,
@@ -99,7 +100,8 @@ class Detector:
     """
 
     def __init__(self, model: str | os.PathLike | None = None, *, threads: int | None = None,
-                 misc_bias: float | None = None, complete_boxes: bool = True, **options):
+                 misc_bias: float | None = None, complete_boxes: bool = True,
+                 shape_model: bool | str | os.PathLike = True, **options):
         table = _option_table()
         unknown = sorted(set(options) - set(table))
         if unknown:
@@ -109,16 +111,18 @@ class Detector:
 
         self.model = None if model is None else os.fspath(model)
         self.threads, self.misc_bias, self.complete_boxes = threads, misc_bias, bool(complete_boxes)
+        self.shape_model = shape_model if isinstance(shape_model, bool) else os.fspath(shape_model)
         self.options = {k: options.get(k, d) for k, (_, _, d) in table.items()}
         self._given = {k: v for k, v in options.items() if v != table[k][2]}
         self.config = pipeline_config(**{("opt_" + k if k != "seed" else k): v for k, v in self.options.items()})
         self._classifier = None
 
     @classmethod
-    def from_cli(cls, model=None, threads=None, misc_bias=None, complete_boxes=True, **opts) -> "Detector":
+    def from_cli(cls, model=None, threads=None, misc_bias=None, complete_boxes=True, shape_model=True,
+                 **opts) -> "Detector":
         """The Detector of a command's parsed options (``opt_*`` keywords of ``segment_options``)."""
         return cls(model, threads=threads, misc_bias=misc_bias, complete_boxes=complete_boxes,
-                   **{(k[4:] if k.startswith("opt_") else k): v for k, v in opts.items()})
+                   shape_model=shape_model, **{(k[4:] if k.startswith("opt_") else k): v for k, v in opts.items()})
 
     @property
     def classifier(self):
@@ -128,7 +132,8 @@ class Detector:
 
             # one torch thread unless told otherwise, as the command line: the float rounding of the
             # network depends on the thread count, and detect() must equal what `delis run` writes
-            self._classifier = Classifier(self.model, threads=self.threads or 1, misc_bias=self.misc_bias)
+            self._classifier = Classifier(self.model, threads=self.threads or 1, misc_bias=self.misc_bias,
+                                          shape_model=self.shape_model)
         return self._classifier
 
     def segment(self, points, calib: Calib | None = None, frame: str = "") -> Segments:
@@ -165,6 +170,8 @@ class Detector:
             parts.append(f"misc_bias={self.misc_bias}")
         if not self.complete_boxes:
             parts.append("complete_boxes=False")
+        if self.shape_model is not True:
+            parts.append(f"shape_model={self.shape_model!r}")
         return f"Detector({', '.join(parts)})"
 
 

@@ -15,7 +15,10 @@ with the ground truth, :mod:`delis.model.labelling`, and their ground-truth crop
 augmentation), the thesis training clusters and simulated scenes, with one fixed recipe
 (nothing is chosen on the held-out drive; the epoch is chosen by early stopping on 15% of the
 fold's own training objects), and classifies the held-out drive's segments (the default
-segmentation, the full pipeline: ground, crop, segment, clusters, context, classifier).
+segmentation, the full pipeline: ground, crop, segment, clusters, context, classifier). Each fold
+also trains the shape model (:mod:`delis.model.shape`, gradient-boosted trees) on the other folds'
+real segments; the tables come for the PointNet and shape model combined (what ``delis run``
+does) and for the PointNet alone.
 
 Reported (objects of >= --min-points points within 40 m, per class and range band):
   found            the best cluster's point IoU with the object >= 0.5;
@@ -35,7 +38,8 @@ or $XDG_CACHE_HOME/delis/eval_real):
      frame (str "source/frame"), source, fold (str), kind (int: 0 object, 1 background,
      2 ambiguous, 3 unlabelled; delis.model.labelling.KIND_NAMES), label (training label: class
      id in Car, Pedestrian, Cyclist, Misc, or -1), probs (K, 4) class probabilities of the fold's
-     model (columns: classes; misc prior 0), box (K, 7) fitted box x y z l w h yaw (Velodyne),
+     PointNet (columns: classes; misc prior 0), shape_probs (K, 4) those of the fold's shape model
+     (unless --no-shape), box (K, 7) fitted box x y z l w h yaw (Velodyne),
      box_completed (K, 7) the box completed for the predicted class, n_points, range (BEV of the
      centroid), centroid (K, 3), context (K, 7) (columns: context_names), in_region (bool),
      gt_class (class id of the object of largest point IoU, -1 none), gt_type (its KITTI type,
@@ -370,6 +374,59 @@ def run_lodo(real, sim, thesis, sources: set[str], args, pred_cache: Path, tag: 
     return out
 
 
+def scan_shape_features(d: dict) -> np.ndarray:
+    """(K, F) shape-model features of a prepared scan's segments (:func:`delis.model.shape.shape_features`)."""
+    from delis.model.shape import shape_features
+
+    return shape_features(d["boxes"], d["n_points"], d["context"], d["centroids"], d["raw_points"])
+
+
+def shape_training(real: list[dict], hold_out: set[str]):
+    """Features and labels of the real segments outside ``hold_out`` that train the shape model:
+    objects and background (:mod:`delis.model.labelling`), every one of them."""
+    from delis.model.labelling import BACKGROUND, OBJECT
+
+    X, y = [], []
+    for d in real:
+        if d["fold"] in hold_out:
+            continue
+        keep = np.isin(d["labels_kind"], (OBJECT, BACKGROUND)) & (d["labels_label"] >= 0)
+        X.append(scan_shape_features(d)[keep])
+        y.append(d["labels_label"][keep])
+    return np.concatenate(X), np.concatenate(y)
+
+
+def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
+    """{(source/frame): shape-model probabilities} for every real scan, each from trees trained on
+    the real segments of the other folds (the fold groups of :func:`run_lodo`)."""
+    from delis.model.data import CLASSES
+    from delis.model.shape import SHAPE_FEATURES, SHAPE_PARAMS, train_shape_model
+
+    folds = sorted({d["fold"] for d in real})
+    if args.folds:
+        folds = [f for f in folds if f in set(args.folds.split(","))]
+    key = hashlib.sha1(json.dumps({"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
+                                   "stage": args.stage_key}, sort_keys=True).encode()).hexdigest()[:10]
+    pdir = pred_cache / f"shape_{key}"
+    pdir.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for gi, group in enumerate(fold_groups(folds, args.group_folds)):
+        f = pdir / f"group{gi}_{'+'.join(group)}.npz"
+        if f.exists():
+            with np.load(f, allow_pickle=False) as z:
+                out.update({k: z[k] for k in z.files})
+            continue
+        t = time.time()
+        X, y = shape_training(real, set(group))
+        model = train_shape_model(X, y, CLASSES, seed=args.seed)
+        probs = {f"{d['source']}/{d['frame']}": model.predict_proba(scan_shape_features(d))
+                 for d in real if d["fold"] in group}
+        np.savez(f, **probs)
+        out.update(probs)
+        log(f"shape: fold {'+'.join(group)}: trained on {model.meta['trained_on']} in {time.time() - t:.0f} s")
+    return out
+
+
 def fold_groups(folds: list[str], n: int) -> list[list[str]]:
     """One group per fold, or ``n`` groups of whole folds (round robin, for the cheaper ablation)."""
     if not n or n >= len(folds):
@@ -510,7 +567,7 @@ def summary_row(rep: dict) -> dict:
             "car_bev_ap_r40": (rep.get("car_bev_ap") or {}).get("R40")}
 
 
-def write_records(real, probs: dict, path: Path) -> None:
+def write_records(real, probs: dict, path: Path, shape: dict | None = None) -> None:
     """The out-of-fold per-cluster and per-object records (layout in the module docstring)."""
     from delis.context import CONTEXT_NAMES
     from delis.evaluate.iou import bev_iou_pairs, iou3d_pairs, velo_bev
@@ -550,6 +607,8 @@ def write_records(real, probs: dict, path: Path) -> None:
         cols["kind"].append(d["labels_kind"])
         cols["label"].append(d["labels_label"])
         cols["probs"].append(p.reshape(K, 4))
+        if shape is not None:
+            cols["shape_probs"].append(shape[k].reshape(K, 4))
         cols["box"].append(d["boxes"].reshape(K, 7))
         cols["box_completed"].append(np.asarray(comp, np.float32).reshape(K, 7))
         cols["n_points"].append(d["n_points"])
@@ -627,6 +686,8 @@ def main(argv=None) -> int:
     ap.add_argument("--folds", default="", help="only these folds (comma list; for quick looks)")
     ap.add_argument("--group-folds", type=int, default=0,
                     help="train one model per group of this many groups of whole drives instead of per drive")
+    ap.add_argument("--no-shape", dest="shape", action="store_false",
+                    help="leave out the shape model (its tables and the combined ones)")
     ap.add_argument("--ablation", action="store_true",
                     help="also: real segments only, + GT crops, + thesis, + sim (with --group-folds 4 unless set)")
     args = ap.parse_args(argv)
@@ -659,14 +720,23 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     report = {"command": "python scripts/eval_real.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "recipe": recipe(args), "sources": sorted(sources), "folds": sorted({d["fold"] for d in real}),
-              "stage_key": args.stage_key, "by_misc_bias": {}}
-    for mb in args.misc_bias:
-        rep = evaluate(real, probs, args, mb)
-        print(f"\n### All sources, leave-one-drive-out, Misc prior {mb}\n")
-        print(tables(rep))
-        report["by_misc_bias"][str(mb)] = {k: v for k, v in rep.items() if k != "objects"} | {
-            "summary": summary_row(rep)}
-    write_records(real, probs, out / "oof_clusters.npz")
+              "stage_key": args.stage_key}
+    shape = None
+    runs = [("pointnet", "PointNet alone", probs)]
+    if args.shape:
+        from delis.model.shape import combine
+
+        shape = run_shape_lodo(real, args, cache / "pred")
+        both = {k: combine(p, shape[k]) for k, p in probs.items() if k in shape}
+        runs = [("combined", "PointNet and shape model (the default)", both)] + runs
+    for name, title, pr in runs:
+        report[name] = {}
+        for mb in args.misc_bias:
+            rep = evaluate(real, pr, args, mb)
+            print(f"\n### {title}, all sources, leave-one-drive-out, Misc prior {mb}\n")
+            print(tables(rep))
+            report[name][str(mb)] = {k: v for k, v in rep.items() if k != "objects"} | {"summary": summary_row(rep)}
+    write_records(real, probs, out / "oof_clusters.npz", shape)
     report["seconds"] = round(time.time() - t0, 1)
     from delis.io.writers import atomic_write
 

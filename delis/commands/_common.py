@@ -142,7 +142,10 @@ def classifier_options(f: Callable) -> Callable:
                      help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")(f)
     f = click.option("--misc-bias", type=float, default=None,
                      help="Added to the Misc logit (a prior against false alarms) "
-                          "[default: the model's; 1.0 bundled].")(f)
+                          "[default: the model's; bundled: 0 with the shape model, 1.0 without].")(f)
+    f = click.option("--shape-model/--no-shape-model", default=True, show_default=True,
+                     help="Combine the PointNet with the bundled shape model (gradient-boosted trees on each "
+                          "cluster's size, shape and context), or classify with the PointNet alone.")(f)
     f = click.option("--complete-boxes/--fitted-boxes", default=True, show_default=True,
                      help="Grow Car/Pedestrian/Cyclist boxes to their class's typical size away from the sensor "
                           "(the box written to the npz and the .txt), or keep the boxes fitted to the points.")(f)

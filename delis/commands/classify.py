@@ -44,14 +44,15 @@ def _is_cluster_file(path: str) -> bool:
 @classifier_options
 @batch_options
 @parallel_options
-def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, misc_bias, min_score, seed, overwrite,
-            skip_existing, keep_going, jobs, executor, ray_address):
+def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, shape_model, misc_bias, min_score, seed,
+            overwrite, skip_existing, keep_going, jobs, executor, ray_address):
     """Classify clusters as Car, Pedestrian, Cyclist or Misc with the PointNet model.
 
-    SEGMENTS are the <frame>.npz files of `delis segment --out`. A pre-cut cluster file
-    (an .npz with `points` (K, M, 3) metres and optional `label`, `class_names`, or the DELIS
-    thesis's .h5 with `data`, `label`) is classified cluster by cluster instead; with labels in
-    it, --report prints the figures.
+    SEGMENTS are the <frame>.npz files of `delis segment --out`; the PointNet's probabilities
+    are combined with the shape model's (--no-shape-model: the PointNet alone). A pre-cut
+    cluster file (an .npz with `points` (K, M, 3) metres and optional `label`, `class_names`, or
+    the DELIS thesis's .h5 with `data`, `label`) is classified cluster by cluster instead, by the
+    PointNet alone; with labels in it, --report prints the figures.
 
     \b
     Examples:
@@ -83,7 +84,8 @@ def command(inputs, out, model_path, report, jsonl, threads, complete_boxes, mis
     from ..api import Detector
 
     # the Python API's Detector: `Detector().classify(segments)` is what this writes
-    det = Detector(model_path, threads=threads, misc_bias=misc_bias, complete_boxes=complete_boxes)
+    det = Detector(model_path, threads=threads, misc_bias=misc_bias, complete_boxes=complete_boxes,
+                   shape_model=shape_model)
     task = ClassifyTask(det, ship_model=executor == "ray")
     clf = None
     if cluster_files:

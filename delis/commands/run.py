@@ -113,8 +113,8 @@ def classified_writer(out, jsonl, overwrite, min_score, outputs=None):
 @segment_options
 @batch_options
 @parallel_options
-def command(inputs, out, model_path, jsonl, frame, threads, complete_boxes, misc_bias, min_score, overwrite,
-            skip_existing, keep_going, jobs, executor, ray_address, **opts):
+def command(inputs, out, model_path, jsonl, frame, threads, complete_boxes, shape_model, misc_bias, min_score,
+            overwrite, skip_existing, keep_going, jobs, executor, ray_address, **opts):
     """Find and name the objects in scans: segment, then classify every cluster.
 
     INPUT is a scan file (.bin, .pcd, .ply, .npy), a glob, a directory of scans, a KITTI
@@ -138,7 +138,8 @@ def command(inputs, out, model_path, jsonl, frame, threads, complete_boxes, misc
 
     check_model_path(model_path)
     # the Python API's Detector does the work, so `Detector().detect(scan)` is what this writes
-    det = Detector.from_cli(model_path, threads=threads, misc_bias=misc_bias, complete_boxes=complete_boxes, **opts)
+    det = Detector.from_cli(model_path, threads=threads, misc_bias=misc_bias, complete_boxes=complete_boxes,
+                            shape_model=shape_model, **opts)
     items = scan_items(inputs, frame)
     batch = Batch(overwrite, skip_existing, keep_going, jobs, executor, ray_address)
     outputs = scan_outputs(out)

@@ -23,13 +23,20 @@ class Classifier:
     through :class:`delis.model.fast.FastPointNet` (batch norms folded, same logits to
     float32 rounding, about 1.5x faster on one core); ``fast=False`` runs the module itself.
 
-    misc_bias: added to the Misc logit before the softmax (a prior against false alarms:
-    background segments far outnumber objects in a scan); None = the checkpoint's
-    ``meta["misc_logit_bias"]`` (0 when it has none). The bundled model's is 1.0.
+    misc_bias: added to the Misc logit (a prior against false alarms: background segments far
+    outnumber objects in a scan); None = the model's own: for segments with a shape model its
+    ``meta["misc_logit_bias"]`` (0 bundled), else the checkpoint's (1.0 bundled; 0 when it has none).
+
+    shape_model: True (default) = the bundled shape model (:mod:`delis.model.shape`, gradient-boosted
+    trees on each cluster's size, shape and context), a path = that one, False or None = none.
+    :meth:`predict_segments` (what ``delis classify``/``run`` use) then combines the PointNet's
+    and the trees' probabilities (their geometric mean), and the Misc bias applies to that; the
+    other ``predict_*`` methods are the PointNet's alone. ``shape`` is the loaded model or None
+    (also when its classes are not the checkpoint's).
     """
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None,
-                 fast: bool = True, misc_bias: float | None = None):
+                 fast: bool = True, misc_bias: float | None = None, shape_model: bool | str | os.PathLike = True):
         import torch
 
         from .checkpoint import load_checkpoint
@@ -52,16 +59,36 @@ class Classifier:
         self.classes = tuple(ckpt["classes"])
         self.n_points = int(ckpt["n_points"])
         self.meta = ckpt.get("meta", {})
-        self.misc_bias = float(self.meta.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
+        self.shape = None
+        if shape_model is not None and shape_model is not False:
+            from .shape import load_shape_model
+
+            shape = load_shape_model(None if shape_model is True else shape_model)
+            if shape is not None and set(shape.classes) == set(self.classes):
+                self.shape = shape
+            elif shape is not None:
+                import warnings
+
+                warnings.warn(f"{self.path}: classes {list(self.classes)} are not the shape model's "
+                              f"{list(shape.classes)}: the PointNet classifies alone", stacklevel=2)
+        own = self.shape.meta if self.shape is not None else self.meta
+        self.misc_bias = float(own.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
+        # the network alone (pre-cut clusters, predict_*): the bias given, else the checkpoint's
+        self._pointnet_bias = float(self.meta.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
         self.n_context = int(self.model.cfg.context_features)
         self._misc = self.classes.index("Misc") if "Misc" in self.classes else None
 
     def predict_inputs(self, points: np.ndarray, extent: np.ndarray, batch: int = 256,
-                       context: np.ndarray | None = None) -> np.ndarray:
-        """Class probabilities (K, C) float32 for normalised points (K, n, 3) and extents (K, 4).
+                       context: np.ndarray | None = None, misc_bias: float | None = None) -> np.ndarray:
+        """The PointNet's class probabilities (K, C) float32 for normalised points (K, n, 3) and
+        extents (K, 4).
 
         context: (K, >= n_context) scan-context features (:mod:`delis.context`), used by models
-        trained with them (``n_context`` > 0); None = missing (zeros, as for pre-cut clusters)."""
+        trained with them (``n_context`` > 0); None = missing (zeros, as for pre-cut clusters).
+        misc_bias: None = the one given to the Classifier, else the checkpoint's own
+        (``meta["misc_logit_bias"]``)."""
+        if misc_bias is None:
+            misc_bias = self._pointnet_bias
         import torch
 
         if len(points) == 0:
@@ -76,32 +103,60 @@ class Classifier:
                     c = torch.from_numpy(np.ascontiguousarray(context[s:s + batch, :self.n_context],
                                                               dtype=np.float32))
                 logits = self._net(x, e, c) if self.n_context else self._net(x, e)
-                if self.misc_bias and self._misc is not None:
-                    logits[:, self._misc] += self.misc_bias
+                if misc_bias and self._misc is not None:
+                    logits[:, self._misc] += misc_bias
                 out.append(torch.softmax(logits, 1).numpy())
         return np.concatenate(out) if len(out) > 1 else out[0]
 
-    def predict_raw(self, raw_points: np.ndarray, context: np.ndarray | None = None) -> np.ndarray:
-        """Class probabilities (K, C) for resampled clusters in metres (K, n, 3) (context: as
-        :meth:`predict_inputs`)."""
+    def predict_raw(self, raw_points: np.ndarray, context: np.ndarray | None = None,
+                    misc_bias: float | None = None) -> np.ndarray:
+        """The PointNet's class probabilities (K, C) for resampled clusters in metres (K, n, 3)
+        (context, misc_bias: as :meth:`predict_inputs`)."""
         raw = np.asarray(raw_points, dtype=np.float32)
         if raw.ndim != 3 or raw.shape[-1] < 3:
             raise ValueError(f"expected (K, n, 3) points, got {raw.shape}")
         x, e = inputs_from_raw(raw[..., :3])
-        return self.predict_inputs(x, e, context=context)
+        return self.predict_inputs(x, e, context=context, misc_bias=misc_bias)
+
+    def predict_segments(self, segments) -> np.ndarray:
+        """Class probabilities (K, C) float32 of a :class:`delis.clusters.Segments`' clusters: the
+        PointNet's on the resampled points (resampled again where the model takes another count)
+        with their context, combined with the shape model's when there is one; then the Misc bias."""
+        raw = np.asarray(segments.raw_points, dtype=np.float32)
+        ctx = getattr(segments, "context", None)
+        if len(raw) == 0:
+            return np.zeros((0, len(self.classes)), np.float32)
+        bias = None if self.shape is None else 0.0
+        if raw.shape[1] != self.n_points:
+            pn = self.predict_clusters(list(raw), context=ctx, misc_bias=bias)
+        else:
+            pn = self.predict_raw(raw, context=ctx, misc_bias=bias)
+        if self.shape is None:
+            return pn
+        from .shape import combine, shape_features
+
+        fitted = segments.fitted_boxes if segments.fitted_boxes is not None else segments.boxes
+        X = shape_features(fitted, segments.n_points, ctx, segments.centroids, raw)
+        sp = self.shape.predict_proba(X)[:, [self.shape.classes.index(c) for c in self.classes]]
+        lg = np.log(combine(pn.astype(np.float64), sp))
+        if self.misc_bias and self._misc is not None:
+            lg[:, self._misc] += self.misc_bias
+        lg -= lg.max(1, keepdims=True)
+        p = np.exp(lg)
+        return (p / p.sum(1, keepdims=True)).astype(np.float32)
 
     def predict_clusters(self, points_list, seed: int = 0, n_draws: int = 1,
-                         context: np.ndarray | None = None) -> np.ndarray:
-        """Probabilities (K, C) for clusters of any size in metres (list of (n_i, 3)): each is
-        resampled to ``n_points`` (``n_draws`` draws, probabilities averaged); context as
-        :meth:`predict_inputs`."""
+                         context: np.ndarray | None = None, misc_bias: float | None = None) -> np.ndarray:
+        """The PointNet's probabilities (K, C) for clusters of any size in metres (list of (n_i, 3)):
+        each is resampled to ``n_points`` (``n_draws`` draws, probabilities averaged); context and
+        misc_bias as :meth:`predict_inputs`."""
         from .data import make_inputs
 
         rng = np.random.default_rng(seed)
         acc = None
         for _ in range(max(1, n_draws)):
             x, e = make_inputs(points_list, self.n_points, rng)
-            p = self.predict_inputs(x, e, context=context)
+            p = self.predict_inputs(x, e, context=context, misc_bias=misc_bias)
             acc = p if acc is None else acc + p
         return acc / max(1, n_draws)
 
@@ -158,7 +213,8 @@ def classify_segments(segments, clf: Classifier, complete: bool = True, boxes=No
     The classifier sees ``raw_points`` (metres): normalised for the network, with their
     extents as the size features, and ``context`` (the clusters' scan context) where the
     segments carry it and the model takes it. Resampled clusters of another size than the model's
-    ``n_points`` are resampled again.
+    ``n_points`` are resampled again. With a shape model (``clf.shape``, the default) its
+    probabilities are combined with the network's (:meth:`Classifier.predict_segments`).
 
     complete: give clusters called Car, Pedestrian or Cyclist the box of their class
     (:func:`delis.boxes.fit_named_boxes` with ``boxes``, a :class:`delis.boxes.BoxConfig`,
@@ -174,12 +230,7 @@ def classify_segments(segments, clf: Classifier, complete: bool = True, boxes=No
     the class probabilities).
     """
     raw = np.asarray(segments.raw_points, dtype=np.float32)
-    ctx = getattr(segments, "context", None)
-    if len(raw) and raw.shape[1] != clf.n_points:
-        probs = clf.predict_clusters(list(raw), context=ctx)
-    else:
-        probs = clf.predict_raw(raw.reshape(len(raw), -1, 3) if len(raw) else np.zeros((0, clf.n_points, 3)),
-                                context=ctx)
+    probs = clf.predict_segments(segments)
     segments.class_names = np.array(clf.classes)
     segments.class_scores = probs.astype(np.float32)
     segments.class_ids = (probs.argmax(1) if len(probs) else np.zeros(0)).astype(np.int32)

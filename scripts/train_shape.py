@@ -1,0 +1,51 @@
+"""Train the bundled shape model (delis/model/weights/shape_gb.npz) on every labelled real scan.
+
+    python scripts/train_shape.py [--out delis/model/weights/shape_gb.npz] [--raw-step 5]
+
+The real scans, their segments and labels are those of scripts/eval_real.py (the same cache):
+the KITTI object frames, every --raw-step-th scan of the raw drive and the SemanticKITTI frames
+in ../shared/kitti. Every object and background segment trains the trees
+(delis.model.shape.SHAPE_PARAMS, the recipe that each fold of eval_real.py trains and is
+measured with); the model is exported to plain arrays, so inference needs no scikit-learn.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import eval_real as ER  # noqa: E402  (scripts/ is on sys.path when run)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ER.REPO / "delis" / "model" / "weights" / "shape_gb.npz"))
+    ap.add_argument("--cache", default=str(ER.CACHE / "cache"), help="eval_real.py's per-scan cache")
+    ap.add_argument("--raw-step", type=int, default=5, help="every n-th scan of the raw drive (as eval_real.py)")
+    ap.add_argument("--min-points", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1, help="as eval_real.py's --seed")
+    a = ap.parse_args(argv)
+
+    from delis.model.data import CLASSES
+    from delis.model.shape import train_shape_model
+    from delis.pipeline import PipelineConfig
+
+    t0 = time.time()
+    pcfg = PipelineConfig()
+    key = ER.stage_key(pcfg)
+    real = ER.load_prepared(ER.real_scans(a.raw_step), Path(a.cache) / key / "real", pcfg, a.min_points, "real")
+    X, y = ER.shape_training(real, set())
+    meta = {"command": "python scripts/train_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "scans": len(real), "folds": sorted({d["fold"] for d in real}), "stage_key": key,
+            "misc_logit_bias": 0.0}
+    model = train_shape_model(X, y, CLASSES, seed=a.seed, meta=meta)
+    model.save(a.out)
+    ER.log(f"shape model: {len(real)} scans, {model.meta['trained_on']}, {len(model.arrays['roots'])} trees, "
+           f"{len(model.arrays['feature'])} nodes -> {a.out} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
