@@ -110,11 +110,16 @@ def gather(sources=SOURCES, raw_step: int = 1, min_points: int = 10, cfg=None, k
 
 
 def cached_gather(path: str | None = None, **kw):
-    """:func:`gather`, cached in a pickle under /tmp (the data never enters the repository)."""
+    """:func:`gather`, cached in a pickle under /tmp (the data never enters the repository), keyed
+    by the pipeline's code and settings (scripts/eval_real.py's stage key): a stale cache is not read."""
     import pickle
 
+    from eval_real import stage_key
+
+    from delis.pipeline import PipelineConfig
+
     path = path or os.path.join("/tmp", f"delis_box_gather_{os.getuid()}_{kw.get('raw_step', 1)}"
-                                        f"{'_segs' if kw.get('keep_segments') else ''}.pkl")
+                                        f"{'_segs' if kw.get('keep_segments') else ''}_{stage_key(PipelineConfig())}.pkl")
     if os.path.exists(path):
         with open(path, "rb") as f:
             return pickle.load(f)

@@ -8,7 +8,8 @@
    ``v0 completion`` (the previous default: min-area + ``geometry.complete_boxes``), ``lshape``
    (delis.boxes: L-shape heading + learned priors). The priors of each drive's objects are fitted
    on the other drives only.
-2. **Detection** with the bundled classifier (the defaults of ``delis run``): KITTI AP (2D, AOS,
+2. **Detection** with the bundled classifier (the defaults of ``delis run``, shape model included
+   unless --no-shape; it saw every drive, so only the out-of-fold rows hold out both): KITTI AP (2D, AOS,
    BEV, 3D; R11 and R40; standard and loose IoU sets, :mod:`delis.evaluate.kitti_ap`) with v0
    boxes and with L-shape boxes, on the drives the bundled model never saw (it was trained on
    the object frames 000000-000008 and 000076), each drive's priors fitted on the others; the
@@ -67,19 +68,20 @@ def oracle(objects, priors):
     return {k: np.concatenate(v) for k, v in out.items()}, gt, [o["type"] for o in order]
 
 
-def detections(frames, priors, misc_bias=None, given=None):
-    """Per frame: class names, class probabilities, v0 and L-shape boxes (bundled classifier, or
-    given = (probabilities per frame with misc prior 0, class names), e.g. out-of-fold ones)."""
+def detections(frames, priors, misc_bias=None, given=None, shape=True):
+    """Per frame: class names, class probabilities, v0 and L-shape boxes (bundled classifier, as
+    `delis run` classifies: with the shape model unless ``shape`` is False; or given =
+    (probabilities per frame with misc prior 0, class names), e.g. out-of-fold ones)."""
     from delis.boxes import BoxConfig, fit_named_boxes
     from delis.geometry import complete_boxes
     from delis.model.classify import Classifier
 
-    clf = Classifier(threads=1, misc_bias=misc_bias)
+    clf = Classifier(threads=1, misc_bias=misc_bias, shape_model=shape)
     classes = list(clf.classes) if given is None else list(given[1])
     for j, fr in enumerate(frames):
         segs = fr["segments"]
         if given is None:
-            probs = clf.predict_raw(segs.raw_points) if len(segs) else np.zeros((0, len(classes)))
+            probs = clf.predict_segments(segs) if len(segs) else np.zeros((0, len(classes)))
         else:
             from fit_score import with_bias
 
@@ -141,6 +143,8 @@ def main():
     ap.add_argument("--raw-step", type=int, default=1, help="use every n-th scan of the raw drive")
     ap.add_argument("--misc-bias", type=float, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--no-shape", dest="shape", action="store_false",
+                    help="classify with the PointNet alone (and take the records' PointNet probabilities)")
     ap.add_argument("--records", default=None, help="also: AP over every drive with the out-of-fold class "
                                                     "probabilities of scripts/eval_real.py's oof_clusters.npz (branch i9)")
     a = ap.parse_args()
@@ -164,9 +168,9 @@ def main():
 
         from fit_score import records_probs
 
-        rf, rp, rc = records_probs(frames, a.records)
-        oof_frames = detections([copy.copy(f) for f in rf], priors, a.misc_bias, (rp, rc))
-    frames = detections(frames, priors, a.misc_bias)
+        rf, rp, rc = records_probs(frames, a.records, combined=a.shape)
+        oof_frames = detections([copy.copy(f) for f in rf], priors, a.misc_bias, (rp, rc), a.shape)
+    frames = detections(frames, priors, a.misc_bias, shape=a.shape)
     unseen = [f for f in frames if f["drive"] not in BUNDLED_TRAIN_DRIVES]
     groups = {"unseen drives, object frames": [f for f in unseen if f["source"] != "raw"],
               "unseen drives, raw drive": [f for f in unseen if f["source"] == "raw"],
@@ -174,6 +178,10 @@ def main():
     if oof_frames is not None:
         groups["every drive, out-of-fold classifiers"] = oof_frames
     print("## Detection AP with the bundled model (moderate; 2D / AOS / BEV / 3D)\n")
+    if a.shape:
+        print("The 'unseen drives' are unseen by the bundled PointNet only: the bundled shape model was "
+              "trained on every real drive, so there they are in-sample. The out-of-fold rows are held out "
+              "for both.\n")
     print("| frames, boxes | IoU set | recall | Car | Pedestrian | Cyclist |\n|---|---|---|---|---|---|")
     report["ap"] = {}
     for g, frs in groups.items():

@@ -48,11 +48,15 @@ def cached_priors(objects):
     return p
 
 
-def records_probs(frames, path):
+def records_probs(frames, path, combined: bool = False):
     """Out-of-fold class probabilities (misc prior 0) from scripts/eval_real.py's oof_clusters.npz
     (branch i9), joined to these frames' clusters by frame and centroid; frames it lacks are
-    dropped. Returns (frames, probs list, class names)."""
+    dropped. combined: the PointNet's combined with the fold's shape model (the records'
+    shape_probs, as `delis run` does), else the PointNet's alone. Returns (frames, probs list,
+    class names)."""
     z = np.load(path)
+    if combined and "shape_probs" not in z.files:
+        raise SystemExit(f"{path} has no shape_probs: rerun scripts/eval_real.py (without --no-shape)")
     classes = [str(c) for c in z["classes"]]
     by_frame: dict = {}
     for i, k in enumerate(z["frame"]):
@@ -72,7 +76,12 @@ def records_probs(frames, path):
             missing += int((~ok).sum())
             continue
         out_f.append(f)
-        out_p.append(np.asarray(z["probs"][rows[j]], np.float64))
+        p = np.asarray(z["probs"][rows[j]], np.float64)
+        if combined:
+            from delis.model.shape import combine
+
+            p = combine(p, np.asarray(z["shape_probs"][rows[j]], np.float64))
+        out_p.append(p)
     if missing:
         print(f"(records: {missing} clusters had no match; their frames are left out)", file=sys.stderr)
     return out_f, out_p, classes
