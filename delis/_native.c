@@ -700,6 +700,62 @@ fail:
     return NULL;
 }
 
+typedef struct { double r; int64_t i; } rkey_t;
+
+static int cmp_key(const void *a, const void *b) {
+    const rkey_t *p = (const rkey_t *)a, *q = (const rkey_t *)b;
+    if (p->r != q->r) return p->r < q->r ? -1 : 1;
+    return (p->i > q->i) - (p->i < q->i);
+}
+
+/* lexsort_groups(groups, keys, k, order)
+ * groups (n,) int64 in 0..k-1; keys (n,) float64 (no NaN); order (n,) int64 output: the indices
+ * sorted by group, then key, then index: numpy's lexsort((keys, groups)), as a counting sort by
+ * group and one small sort per group (delis/clusters.py's resampling). */
+static PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
+    PyObject *o_g, *o_k, *o_o;
+    Py_ssize_t k;
+    buf_t bg, bk, bo;
+    bg.held = bk.held = bo.held = 0;
+    if (!PyArg_ParseTuple(args, "OOnO", &o_g, &o_k, &k, &o_o)) return NULL;
+    if (get_buf(o_g, &bg, 8, 0, "groups") || get_buf(o_k, &bk, 8, 0, "keys") || get_buf(o_o, &bo, 8, 1, "order"))
+        goto fail;
+    {
+        const int64_t *g = (const int64_t *)bg.view.buf;
+        const double *key = (const double *)bk.view.buf;
+        int64_t *order = (int64_t *)bo.view.buf;
+        Py_ssize_t n = bg.view.len / 8;
+        if (k < 0 || bk.view.len != n * 8 || bo.view.len != n * 8) {
+            PyErr_SetString(PyExc_ValueError, "lexsort_groups: array sizes do not agree");
+            goto fail;
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (g[i] < 0 || g[i] >= k || key[i] != key[i]) {
+                PyErr_SetString(PyExc_ValueError, "lexsort_groups: a group outside 0..k-1 or a NaN key");
+                goto fail;
+            }
+        int64_t *start = (int64_t *)calloc((size_t)k + 2, sizeof(int64_t));
+        rkey_t *t = (rkey_t *)malloc(sizeof(rkey_t) * (size_t)(n > 0 ? n : 1));
+        if (!start || !t) { free(start); free(t); PyErr_NoMemory(); goto fail; }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) start[g[i] + 2]++;
+        for (Py_ssize_t c = 0; c < k; c++) start[c + 2] += start[c + 1];
+        for (Py_ssize_t i = 0; i < n; i++) {
+            rkey_t *e = t + start[g[i] + 1]++;
+            e->r = key[i]; e->i = i;
+        }
+        for (Py_ssize_t c = 0; c < k; c++) qsort(t + start[c], (size_t)(start[c + 1] - start[c]), sizeof(rkey_t), cmp_key);
+        for (Py_ssize_t i = 0; i < n; i++) order[i] = t[i].i;
+        Py_END_ALLOW_THREADS
+        free(start); free(t);
+    }
+    release(&bg); release(&bk); release(&bo);
+    Py_RETURN_NONE;
+fail:
+    release(&bg); release(&bk); release(&bo);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
@@ -709,6 +765,7 @@ static PyMethodDef methods[] = {
     {"ground_seed_sums", py_ground_sums, METH_VARARGS,
      "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
+    {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/model/shape.py)."},
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {NULL, NULL, 0, NULL},

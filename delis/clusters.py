@@ -172,7 +172,11 @@ def _resample_all(lv: np.ndarray, counts: np.ndarray, cfg: SampleConfig, rng: np
             out[c] = members[resample_indices(len(members), cfg, rng, q[members])]
         return out
     # a random key per point, sorted within each cluster: the first P are a draw without replacement
-    order = np.lexsort((rng.random(len(lv)), lv))
+    # (np.lexsort((keys, lv)), compiled: a counting sort by cluster, then a small sort in each)
+    from ._native import lexsort_groups
+
+    order = np.empty(len(lv), dtype=np.int64)
+    lexsort_groups(np.ascontiguousarray(lv, dtype=np.int64), rng.random(len(lv)), K, order)
     first = np.r_[0, np.cumsum(counts)[:-1]]
     j = np.arange(P)[None, :]
     n = counts[:, None]

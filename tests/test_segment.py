@@ -354,3 +354,18 @@ def test_delis_eval_reports_ose_use_on_the_semantickitti_frames(sequence, tmp_pa
         text = CliRunner().invoke(cli, ["eval", "--gt", str(sequence), "--pred", str(out)]).output
         assert "OSE" in text and "USE" in text
     assert ose["adaptive"] < ose["radius"] - 5
+
+
+def test_lexsort_groups_is_numpys_lexsort():
+    from delis._native import lexsort_groups
+
+    rng = np.random.default_rng(0)
+    for n, k in ((5000, 40), (7, 3), (0, 1), (300, 1)):
+        g = rng.integers(0, k, n)
+        key = rng.random(n)
+        key[::5] = 0.25  # ties go by index, as in the stable lexsort
+        out = np.empty(n, np.int64)
+        lexsort_groups(g, key, k, out)
+        assert np.array_equal(out, np.lexsort((key, g)))
+    with pytest.raises(ValueError, match="NaN"):
+        lexsort_groups(np.zeros(2, np.int64), np.array([0.0, np.nan]), 1, np.empty(2, np.int64))
