@@ -134,7 +134,7 @@ def test_classify_segments_feeds_the_context(tmp_path):
     from delis.model.data import CLASSES
 
     save_checkpoint(tmp_path / "m.pt", _ctx_model(), CLASSES)
-    clf = Classifier(tmp_path / "m.pt", threads=1)
+    clf = Classifier(tmp_path / "m.pt", threads=1, shape_model=False)  # the network's plumbing alone
     assert clf.n_context == N_CONTEXT
     rng = np.random.default_rng(0)
     raw = rng.normal(size=(4, 128, 3)).astype(np.float32)

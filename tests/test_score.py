@@ -80,7 +80,7 @@ def test_classify_segments_scores_named_clusters_with_the_score_model():
     fitted = np.array([[8 + 2 * k, 1.0, -1.0, 0.5, 0.4, 1.0, 0.0] for k in range(K)], np.float32)
     segs = Segments(labels=np.zeros(0, np.int32), centroids=raw.mean(1), n_points=np.full(K, 128, np.int32),
                     boxes=fitted.copy(), raw_points=raw, points=raw, frame="x")
-    clf = Classifier(threads=1)
+    clf = Classifier(threads=1, shape_model=False)  # the network names some of these Pedestrian or Cyclist
     # a model that says "right" for every Pedestrian and Cyclist (coefficients 0, intercept large)
     zero = [0.0] * len(FEATURES)
     const = {"mean": zero, "std": [1.0] * len(FEATURES), "coef": zero, "intercept": 5.0}

@@ -42,7 +42,7 @@ def labelled(tmp_path_factory):
     calib = None
     root = write_object_root(tmp / "root", {"000001": pts}, CALIB_TEXT)
     calib = read_calib(root / "calib" / "000001.txt")
-    det = Detector()
+    det = Detector(shape_model=False)  # the network alone: the boxes this picture test was laid out on
     segs = det.detect(open_input(str(root))[0])
     # ground truth: the box of the car-sized cluster at (8, 3), the person at (12, -4), and a car at
     # (25, 10) where the scan has no points: found, found, missed
