@@ -25,6 +25,10 @@ workers and the results travel back to the machine that runs ``delis``.
 A :class:`~delis.errors.DelisError` raised by the task is returned with its item (the batch decides
 whether to stop or go on); warnings the task raised are recorded in the worker and shown by the
 driver. Workers ignore SIGINT: Ctrl-C reaches the driver, which stops them and writes nothing more.
+
+:func:`map_in_order` is the same machinery for a loop whose results the driver merges rather than
+writes one by one (``delis eval``'s frames, ``delis train``'s scans): a list of results in input
+order, the first error raised.
 """
 
 from __future__ import annotations
@@ -375,6 +379,46 @@ class RayExecutor:
         self.actors = []
         if self._owns:
             self._ray.shutdown()
+
+
+def _as_is(item):
+    return item
+
+
+def map_in_order(task, items, load=None, jobs: int | None = None, progress: dict | None = None) -> list:
+    """``[task(load(item)) for item in items]``, here (``jobs`` 1 or None) or in ``jobs`` local
+    worker processes (0 = every core), results in input order: the per-item loop of a command
+    whose results are merged in the driver (``delis eval``'s frames, ``delis train``'s scans).
+
+    ``task`` is as for the executors (``setup()``, ``__call__(payload)``); ``load`` (default: the
+    item itself) runs in the worker where the platform forks, here otherwise (see
+    :class:`ProcessExecutor`). The first :class:`DelisError` in input order is raised here (as the
+    serial loop would), warnings raised in a worker are shown here, and on an error or Ctrl-C the
+    workers are stopped before it propagates (they ignore SIGINT themselves). ``progress``: tqdm
+    keywords for a bar over all items (shown only on a terminal, :mod:`delis.progress`); None, no bar.
+    """
+    items = list(items)
+    ex = make_executor(task, 1 if len(items) <= 1 else jobs)
+    bar = None
+    if progress is not None:
+        from .progress import progress as _progress
+
+        bar = _progress(total=len(items), leave=False, **progress)
+    out, ok = [], False
+    try:
+        for outcome in ex.map(load or _as_is, items):
+            show_warnings(outcome)
+            if outcome.error is not None:
+                raise outcome.error
+            out.append(outcome.result)
+            if bar is not None:
+                bar.update(1)
+        ok = True
+    finally:
+        if bar is not None:
+            bar.close()
+        ex.close(cancel=not ok)
+    return out
 
 
 def local_workers(jobs: int | None, executor: str = "local") -> bool:

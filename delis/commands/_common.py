@@ -122,6 +122,17 @@ def batch_options(f: Callable) -> Callable:
     return f
 
 
+def jobs_option(note: str = "", default_note: str = "") -> Callable:
+    """Decorator: ``--jobs/-j N``, local worker processes, 0 = every core (default 1), as every
+    command that has it declares it; ``note`` says what the workers do, ``default_note`` adds to
+    the default. The command gets ``jobs`` (None when not given: one process)."""
+    def deco(f: Callable) -> Callable:
+        return click.option("--jobs", "-j", type=click.IntRange(min=0), default=None,
+                            help=f"Local worker processes{note}; 0 = every core [default: 1{default_note}].")(f)
+
+    return deco
+
+
 def parallel_options(f: Callable) -> Callable:
     """Decorator: --jobs, --executor, --ray-address (see :class:`Batch` and :mod:`delis.parallel`)."""
     f = click.option("--ray-address", default=None, metavar="HOST:PORT",
@@ -130,9 +141,8 @@ def parallel_options(f: Callable) -> Callable:
     f = click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
                      help="Where the scans are processed: local worker processes (--jobs) or a Ray cluster "
                           "(pip install 'delis[ray]'). Outputs are the same either way.")(f)
-    f = click.option("--jobs", "-j", type=click.IntRange(min=0), default=None,
-                     help="Local worker processes (the model is loaded once, not per scan); 0 = every core "
-                          "[default: 1; with --executor ray every CPU of the cluster].")(f)
+    f = jobs_option(" (the model is loaded once, not per scan)",
+                    "; with --executor ray every CPU of the cluster")(f)
     return f
 
 
