@@ -13,6 +13,8 @@ from pathlib import Path
 
 import click
 
+from ._common import jobs_option
+
 
 def _jsonable(o):
     """json.dumps default: numpy scalars and arrays to Python."""
@@ -50,7 +52,8 @@ def _has_class_ids(npz_paths) -> bool:
               help="IoU thresholds of the AP table: standard 0.7/0.5/0.5 (Car/Ped/Cyc), or loose with "
                    "0.5/0.25/0.25 in BEV and 3D. --json always holds both.")
 @click.option("--overwrite", is_flag=True, help="With --plots: replace pictures that already exist there.")
-def command(gt, pred, as_json, plots, plot_frames, iou_set, overwrite):
+@jobs_option(" that read and match the frames (the report is the same whatever the number)")
+def command(gt, pred, as_json, plots, plot_frames, iou_set, overwrite, jobs):
     """Evaluate predictions against KITTI ground truth.
 
     Detection AP follows the official KITTI devkit (2D, AOS, BEV, 3D; AP|R11 and AP|R40;
@@ -63,7 +66,16 @@ def command(gt, pred, as_json, plots, plot_frames, iou_set, overwrite):
       delis eval --gt kitti/object/training --pred preds/
       delis eval --gt kitti/object/training --pred preds/ --json > report.json
       delis eval --gt kitti/object/training --pred preds/ --plots plots/ --iou-set loose
+      delis eval --gt kitti/raw/2011_09_26/2011_09_26_drive_0001_sync --pred preds/ --jobs 0
     """
+    try:
+        _evaluate(gt, pred, as_json, plots, plot_frames, iou_set, overwrite, jobs)
+    except KeyboardInterrupt:
+        click.echo("delis: interrupted; no report", err=True)
+        sys.exit(130)
+
+
+def _evaluate(gt, pred, as_json, plots, plot_frames, iou_set, overwrite, jobs) -> None:
     from ..errors import InputError
 
     check_ground_truth(gt)
@@ -79,14 +91,14 @@ def command(gt, pred, as_json, plots, plot_frames, iou_set, overwrite):
     if npzs:
         from ..evaluate.segmentation import evaluate_segmentation, format_segmentation
 
-        seg = evaluate_segmentation([gt], str(pred_dir))
+        seg = evaluate_segmentation([gt], str(pred_dir), jobs=jobs, progress=True)
         report["segmentation"] = seg
         texts.append(format_segmentation(seg))
         if _has_class_ids(npzs):
             from ..evaluate.classification import (classification_json, evaluate_classification,
                                                    format_classification)
 
-            cls_rep = evaluate_classification([gt], pred_dir)
+            cls_rep = evaluate_classification([gt], pred_dir, jobs=jobs, progress=True)
             report["classification"] = classification_json(cls_rep)
             texts.append(format_classification(cls_rep))
 
@@ -94,7 +106,7 @@ def command(gt, pred, as_json, plots, plot_frames, iou_set, overwrite):
     if txts:
         from ..evaluate.kitti_ap import ap_json, ap_table, evaluate_folders
 
-        det = evaluate_folders(gt, pred_dir)
+        det = evaluate_folders(gt, pred_dir, jobs=jobs, progress=True)
         report.update(ap_json(det))
         texts.append(f"Detection: {det['frames']} frames\n" + ap_table(det, iou_set))
 

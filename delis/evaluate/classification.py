@@ -172,18 +172,64 @@ def summarize_classification(records: list[dict], classes: tuple[str, ...] = CLA
     return out
 
 
+def _load_classified(item):
+    """(frame, segments, scan, npz path) of a (dataset, index, npz path) item; no scan (None) when
+    the npz holds no ``class_ids`` (not a classify output: the scan is not read)."""
+    from ..io.writers import read_segments
+
+    ds, i, path = item
+    segs = read_segments(path)
+    if segs.class_ids is None:
+        return ds.frames[i], segs, None, path
+    return ds.frames[i], segs, ds[i], path
+
+
+class FrameClassMatch:
+    """The per-frame work of :func:`evaluate_classification` (picklable; runs in a worker with
+    ``jobs``): (frame, segments, scan, npz path) -> (frame, records), or None for an npz without
+    ``class_ids``."""
+
+    def __init__(self, cfg: ClassEvalConfig):
+        self.cfg = cfg
+
+    def setup(self) -> None:
+        pass
+
+    def __call__(self, payload):
+        from .segmentation import object_point_sets
+
+        frame, segs, scan, path = payload
+        if scan is None:
+            return None
+        if scan.gt_boxes is None:
+            raise InputError(f"no ground truth (label_2/{frame}.txt) for the classified frame {frame}", path)
+        names = [str(n) for n in segs.class_names]
+        pred_classes = [names[int(c)] for c in segs.class_ids]
+        labels = sets = None
+        if len(segs.labels) == len(scan.points):
+            labels = segs.labels
+            sets = [s for _, s, _ in object_point_sets(scan, self.cfg.box_margin)]
+        records = match_frame(list(scan.gt_types), scan.gt_boxes, segs.boxes, pred_classes,
+                              segs.centroids, labels, sets, self.cfg)
+        for r in records:
+            r["frame"] = frame
+        return frame, records
+
+
 def evaluate_classification(gt_inputs, pred_dir: str | os.PathLike,
-                            cfg: ClassEvalConfig = ClassEvalConfig()) -> dict:
+                            cfg: ClassEvalConfig = ClassEvalConfig(), jobs: int | None = None,
+                            progress: bool = False) -> dict:
     """Classify npz outputs in ``pred_dir`` against the ground truth of ``gt_inputs``.
 
     gt_inputs: what :func:`delis.io.readers.open_inputs` takes (typically a KITTI object root with
     velodyne/, calib/ and label_2/). Only npz files holding ``class_ids`` take part; frames with
     a prediction but no ground truth are an error. Returns ``{"config", "frames", "records",
-    "table": summarize_classification(records)}``.
+    "table": summarize_classification(records)}``. ``jobs``: worker processes for the per-frame
+    work (reading, matching; 0 = every core; the report is the same whatever the number);
+    ``progress``: a bar over the frames on a terminal.
     """
     from ..io.readers import open_inputs
-    from ..io.writers import read_segments
-    from .segmentation import object_point_sets
+    from ..parallel import map_in_order
 
     if isinstance(gt_inputs, (str, os.PathLike)):
         gt_inputs = [os.fspath(gt_inputs)]
@@ -191,30 +237,17 @@ def evaluate_classification(gt_inputs, pred_dir: str | os.PathLike,
     npz = {p.stem: p for p in sorted(pred_dir.glob("*.npz"))}
     if not npz:
         raise InputError("no classify outputs (<frame>.npz) in the prediction folder", pred_dir)
+    items = [(ds, i, npz[frame]) for ds in open_inputs(gt_inputs) for i, frame in enumerate(ds.frames)
+             if frame in npz]
     records, frames, seen = [], [], set()
-    for ds in open_inputs(gt_inputs):
-        for i, frame in enumerate(ds.frames):
-            if frame not in npz:
-                continue
-            segs = read_segments(npz[frame])
-            if segs.class_ids is None:
-                continue
-            seen.add(frame)
-            scan = ds[i]
-            if scan.gt_boxes is None:
-                raise InputError(f"no ground truth (label_2/{frame}.txt) for the classified frame {frame}",
-                                 npz[frame])
-            names = [str(n) for n in segs.class_names]
-            pred_classes = [names[int(c)] for c in segs.class_ids]
-            labels = sets = None
-            if len(segs.labels) == len(scan.points):
-                labels = segs.labels
-                sets = [s for _, s, _ in object_point_sets(scan, cfg.box_margin)]
-            for r in match_frame(list(scan.gt_types), scan.gt_boxes, segs.boxes, pred_classes,
-                                 segs.centroids, labels, sets, cfg):
-                r["frame"] = frame
-                records.append(r)
-            frames.append(frame)
+    for res in map_in_order(FrameClassMatch(cfg), items, _load_classified, jobs,
+                            dict(desc="classification", unit="frame") if progress else None):
+        if res is None:
+            continue
+        frame, recs = res
+        seen.add(frame)
+        records.extend(recs)
+        frames.append(frame)
     unevaluated = sorted(f for f in npz if f not in seen)
     for f in unevaluated:
         with np.load(npz[f], allow_pickle=False) as z:

@@ -22,7 +22,9 @@ step by step, on the CPU, with the overlaps of :mod:`delis.evaluate.iou`:
   the orientation similarity ``(1 + cos(alpha_gt - alpha_det)) / 2``.
 
 The per-frame loops of the devkit are vectorised here over all frames and all 41 thresholds at
-once, so a few hundred frames take seconds.
+once, so a few hundred frames take seconds. With ``jobs``, each class and difficulty (over all
+frames) is one task for the worker processes; reading the files stays in one process (a label file
+takes well under a millisecond, less than sending its boxes back from a worker).
 
 Two deliberate differences, both about what to print, not how: a class without any ground-truth box
 is left out (the devkit prints a class as soon as it is detected once), and a class with ground
@@ -368,16 +370,92 @@ def _pair_overlaps(gts: list[FrameBoxes], dets: list[FrameBoxes]) -> dict[str, l
     return res
 
 
+def _class_difficulty(gts: list[FrameBoxes], dets: list[FrameBoxes], ovs: dict, ci: int, k: int,
+                      metric_ok: dict, compute_aos: bool, iou_sets: tuple[str, ...]) -> tuple[int, dict]:
+    """One class (index ``ci``) and difficulty (index ``k``) of :func:`evaluate_kitti`, over all frames:
+    -> (counted ground-truth boxes, {iou set: {metric: Curve}} for "2d", "bev", "3d")."""
+    cls = CLASSES[ci]
+    # compact each frame to the gt / detections that take part for this class and difficulty
+    ig_g, ig_d, gsel, dsel, dcs = [], [], [], [], []
+    for g, d in zip(gts, dets):
+        ig, idet, dc = clean_data(g, d, cls, k)
+        gs, ds = np.flatnonzero(ig != -1), np.flatnonzero(idet != -1)
+        ig_g.append(ig[gs]), ig_d.append(idet[ds]), gsel.append(gs), dsel.append(ds)
+        dcs.append(np.flatnonzero(dc))
+    n_gt = int(sum((x == 0).sum() for x in ig_g))
+    F = len(gts)
+    Gm = max([len(x) for x in gsel] + [0])
+    Dm = max([len(x) for x in dsel] + [0])
+    ov = {}
+    for m in ("2d", "bev", "3d"):
+        a = np.zeros((F, Gm, Dm))
+        for f in range(F):
+            a[f, :len(gsel[f]), :len(dsel[f])] = ovs[m][f][np.ix_(gsel[f], dsel[f])]
+        ov[m] = a
+    dc_ov = np.zeros((F, Dm))
+    for f in range(F):
+        if len(dcs[f]) and len(dsel[f]):
+            dc_ov[f, :len(dsel[f])] = ovs["dc"][f][np.ix_(dcs[f], dsel[f])].max(0)
+    batch = _ClassBatch(
+        ign_gt=_pad(ig_g, Gm, -1, np.int8), ign_det=_pad(ig_d, Dm, -1, np.int8),
+        score=_pad([d.score[x] for d, x in zip(dets, dsel)], Dm, -np.inf, np.float64),
+        det_alpha=_pad([d.alpha[x] for d, x in zip(dets, dsel)], Dm, 0.0, np.float64),
+        gt_alpha=_pad([g.alpha[x] for g, x in zip(gts, gsel)], Gm, 0.0, np.float64),
+        n_gt=n_gt)
+    curves: dict = {}
+    for s in iou_sets:
+        curves[s] = {}
+        for m in ("2d", "bev", "3d"):
+            min_ov = IOU_SETS[s][m][ci]
+            aos_here = compute_aos and m == "2d"
+            thr = np.zeros(0)
+            if metric_ok[m] and n_gt > 0 and Dm > 0:
+                thr = get_thresholds(_match(batch, ov[m], min_ov, None, None, False), n_gt)
+            if not metric_ok[m] or len(thr) == 0:
+                # not evaluable (None), or nothing ever matched: precision 0 everywhere
+                curve = Curve(np.zeros(N_SAMPLE_PTS), np.zeros(0),
+                              np.zeros(N_SAMPLE_PTS) if aos_here else None,
+                              n_gt if metric_ok[m] else 0)
+            else:
+                stats = _chunked_stats(batch, ov[m], min_ov, thr, dc_ov if m == "2d" else None,
+                                       aos_here)
+                curve = _curve(stats, len(thr), n_gt, aos_here)
+            curves[s][m] = curve
+    return n_gt, curves
+
+
+class _ClassDifficultyTask:
+    """:func:`_class_difficulty` as a task (runs in a worker with ``jobs``): (class index,
+    difficulty index) -> its result. The frames and their overlaps are the task's (inherited by
+    forked workers)."""
+
+    def __init__(self, gts, dets, ovs, metric_ok, compute_aos, iou_sets):
+        self.args = gts, dets, ovs
+        self.metric_ok, self.compute_aos, self.iou_sets = metric_ok, compute_aos, iou_sets
+
+    def setup(self) -> None:
+        pass
+
+    def __call__(self, payload):
+        ci, k = payload
+        return _class_difficulty(*self.args, ci, k, self.metric_ok[ci], self.compute_aos, self.iou_sets)
+
+
 def evaluate_kitti(gts: list[FrameBoxes], dets: list[FrameBoxes],
-                   iou_sets: tuple[str, ...] = ("standard", "loose")) -> dict:
+                   iou_sets: tuple[str, ...] = ("standard", "loose"), jobs: int | None = None,
+                   progress: bool = False) -> dict:
     """KITTI AP for every class, metric, recall sampling and difficulty.
 
     gts, dets: one :class:`FrameBoxes` per frame, same order. Returns
     ``{set: {"ap": {cls: {metric: {"R11": {difficulty: %}, "R40": {...}}}}, "curves": {...},
     "thresholds": {...}}, "n_gt": {cls: {difficulty: n}}}``, AP in percent. Classes without any
     ground-truth box are left out; a difficulty without a counted box is None; AOS is None when
-    a detection has alpha = -10, as in the devkit.
+    a detection has alpha = -10, as in the devkit. ``jobs``: worker processes, each taking a class
+    and difficulty over all frames (0 = every core; the same figures whatever the number);
+    ``progress``: a bar over the class and difficulty pairs on a terminal.
     """
+    from ..parallel import map_in_order
+
     if len(gts) != len(dets):
         raise ValueError("gts and dets differ in length")
     compute_aos = not any((d.alpha == -10).any() for d in dets)
@@ -386,74 +464,41 @@ def evaluate_kitti(gts: list[FrameBoxes], dets: list[FrameBoxes],
     for s in iou_sets:
         result[s] = {"ap": {}, "curves": {}, "thresholds": {m: dict(zip(CLASSES, IOU_SETS[s][m]))
                                                              for m in ("2d", "bev", "3d")}}
+    metric_ok = {}
     for ci, cls in enumerate(CLASSES):
         c = cls.lower()
         if not any(((g.types == c).any() for g in gts)):
             continue
         cdets = [d.types == c for d in dets]
         has_det = any(m.any() for m in cdets)
-        metric_ok = {  # the devkit evaluates a metric only if some detection of the class carries it
+        metric_ok[ci] = {  # the devkit evaluates a metric only if some detection of the class carries it
             "2d": not has_det or any((d.bbox[m, 0] >= 0).any() for d, m in zip(dets, cdets)),
             "bev": not has_det or any((d.loc[m, 0] != -1000).any() for d, m in zip(dets, cdets)),
             "3d": not has_det or any((d.loc[m, 1] != -1000).any() for d, m in zip(dets, cdets)),
         }
-        result["n_gt"][cls] = {}
-        for s in iou_sets:
-            result[s]["ap"][cls] = {m: {r: {} for r in RECALLS} for m in METRICS}
-            result[s]["curves"][cls] = {m: {} for m in METRICS}
-        for k, diff in enumerate(DIFFICULTIES):
-            # compact each frame to the gt / detections that take part for this class and difficulty
-            ig_g, ig_d, gsel, dsel, dcs = [], [], [], [], []
-            for g, d in zip(gts, dets):
-                ig, idet, dc = clean_data(g, d, cls, k)
-                gs, ds = np.flatnonzero(ig != -1), np.flatnonzero(idet != -1)
-                ig_g.append(ig[gs]), ig_d.append(idet[ds]), gsel.append(gs), dsel.append(ds)
-                dcs.append(np.flatnonzero(dc))
-            n_gt = int(sum((x == 0).sum() for x in ig_g))
-            result["n_gt"][cls][diff] = n_gt
-            F = len(gts)
-            Gm = max([len(x) for x in gsel] + [0])
-            Dm = max([len(x) for x in dsel] + [0])
-            ov = {}
-            for m in ("2d", "bev", "3d"):
-                a = np.zeros((F, Gm, Dm))
-                for f in range(F):
-                    a[f, :len(gsel[f]), :len(dsel[f])] = ovs[m][f][np.ix_(gsel[f], dsel[f])]
-                ov[m] = a
-            dc_ov = np.zeros((F, Dm))
-            for f in range(F):
-                if len(dcs[f]) and len(dsel[f]):
-                    dc_ov[f, :len(dsel[f])] = ovs["dc"][f][np.ix_(dcs[f], dsel[f])].max(0)
-            batch = _ClassBatch(
-                ign_gt=_pad(ig_g, Gm, -1, np.int8), ign_det=_pad(ig_d, Dm, -1, np.int8),
-                score=_pad([d.score[x] for d, x in zip(dets, dsel)], Dm, -np.inf, np.float64),
-                det_alpha=_pad([d.alpha[x] for d, x in zip(dets, dsel)], Dm, 0.0, np.float64),
-                gt_alpha=_pad([g.alpha[x] for g, x in zip(gts, gsel)], Gm, 0.0, np.float64),
-                n_gt=n_gt)
+    items = [(ci, k) for ci in metric_ok for k in range(len(DIFFICULTIES))]
+    task = _ClassDifficultyTask(gts, dets, ovs, metric_ok, compute_aos, iou_sets)
+    done = map_in_order(task, items, jobs=jobs,
+                        progress=dict(desc="detection AP", unit="class") if progress else None)
+    for (ci, k), (n_gt, curves) in zip(items, done):
+        cls, diff = CLASSES[ci], DIFFICULTIES[k]
+        if k == 0:
+            result["n_gt"][cls] = {}
             for s in iou_sets:
-                for m in ("2d", "bev", "3d"):
-                    min_ov = IOU_SETS[s][m][ci]
-                    aos_here = compute_aos and m == "2d"
-                    thr = np.zeros(0)
-                    if metric_ok[m] and n_gt > 0 and Dm > 0:
-                        thr = get_thresholds(_match(batch, ov[m], min_ov, None, None, False), n_gt)
-                    if not metric_ok[m] or len(thr) == 0:
-                        # not evaluable (None), or nothing ever matched: precision 0 everywhere
-                        curve = Curve(np.zeros(N_SAMPLE_PTS), np.zeros(0),
-                                      np.zeros(N_SAMPLE_PTS) if aos_here else None,
-                                      n_gt if metric_ok[m] else 0)
-                    else:
-                        stats = _chunked_stats(batch, ov[m], min_ov, thr, dc_ov if m == "2d" else None,
-                                               aos_here)
-                        curve = _curve(stats, len(thr), n_gt, aos_here)
-                    apd = curve.ap()
+                result[s]["ap"][cls] = {m: {r: {} for r in RECALLS} for m in METRICS}
+                result[s]["curves"][cls] = {m: {} for m in METRICS}
+        result["n_gt"][cls][diff] = n_gt
+        for s in iou_sets:
+            for m in ("2d", "bev", "3d"):
+                curve = curves[s][m]
+                apd = curve.ap()
+                for r in RECALLS:
+                    result[s]["ap"][cls][m][r][diff] = apd[r]
+                result[s]["curves"][cls][m][diff] = curve
+                if m == "2d":
+                    aosd = curve.ap(curve.aos) if curve.aos is not None else {"R11": None, "R40": None}
                     for r in RECALLS:
-                        result[s]["ap"][cls][m][r][diff] = apd[r]
-                    result[s]["curves"][cls][m][diff] = curve
-                    if m == "2d":
-                        aosd = curve.ap(curve.aos) if curve.aos is not None else {"R11": None, "R40": None}
-                        for r in RECALLS:
-                            result[s]["ap"][cls]["aos"][r][diff] = aosd[r]
+                        result[s]["ap"][cls]["aos"][r][diff] = aosd[r]
     return result
 
 
@@ -475,10 +520,11 @@ def _chunked_stats(b: _ClassBatch, ov: np.ndarray, min_ov: float, thr: np.ndarra
 
 
 def evaluate_folders(gt: str | os.PathLike, pred_dir: str | os.PathLike,
-                     iou_sets: tuple[str, ...] = ("standard", "loose")) -> dict:
-    """:func:`load_frames` then :func:`evaluate_kitti`; adds ``"frame_names"``."""
+                     iou_sets: tuple[str, ...] = ("standard", "loose"), jobs: int | None = None,
+                     progress: bool = False) -> dict:
+    """:func:`load_frames` then :func:`evaluate_kitti` (with ``jobs``, ``progress``); adds ``"frame_names"``."""
     frames, gts, dets = load_frames(gt, pred_dir)
-    res = evaluate_kitti(gts, dets, iou_sets)
+    res = evaluate_kitti(gts, dets, iou_sets, jobs, progress)
     res["frame_names"] = frames
     return res
 

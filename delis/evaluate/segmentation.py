@@ -192,41 +192,81 @@ def segmentation_entropy(gt: np.ndarray, pred: np.ndarray) -> tuple[float, float
     return _entropy_of_groups(gt, p, False), _entropy_of_groups(p, gt, True)
 
 
-def evaluate_segmentation(gt_inputs, pred_dir: str, cfg: SegEvalConfig = SegEvalConfig()) -> dict:
+def _load_frame(item):
+    """(frame, scan, segments) of a (dataset, index, prediction path) item; no segments (None) for a
+    frame without ground truth (its prediction is not read)."""
+    from ..io.writers import read_segments
+
+    ds, i, pred = item
+    scan = ds[i]
+    if scan.gt_boxes is None:
+        return scan, None, pred
+    return scan, read_segments(pred), pred
+
+
+class FrameMatch:
+    """The per-frame work of :func:`evaluate_segmentation` (picklable; runs in a worker with
+    ``jobs``): (scan, segments, prediction path) -> (frame, match records, entropy record or
+    None), or None for a frame without ground truth."""
+
+    def __init__(self, cfg: SegEvalConfig):
+        self.cfg = cfg
+
+    def setup(self) -> None:
+        pass
+
+    def __call__(self, payload):
+        scan, segs, pred = payload
+        if segs is None:
+            return None
+        if len(segs.labels) != len(scan.points):
+            raise InputError(f"{len(segs.labels)} labels for a scan of {len(scan.points)} points "
+                             f"({scan.path}); segmented from another scan?", pred)
+        records = match_objects(segs.labels, object_point_sets(scan, self.cfg.box_margin), self.cfg)
+        for r in records:
+            r["frame"] = scan.frame
+        entropy = None
+        if scan.semantic is not None and scan.instance is not None:
+            ose, use = segmentation_entropy(entropy_gt_clusters(scan.points, scan.semantic, scan.instance),
+                                            segs.labels)
+            entropy = {"frame": scan.frame, "ose": ose, "use": use}
+        return scan.frame, records, entropy
+
+
+def evaluate_segmentation(gt_inputs, pred_dir: str, cfg: SegEvalConfig = SegEvalConfig(), jobs: int | None = None,
+                          progress: bool = False) -> dict:
     """Segment outputs in ``pred_dir`` (``<frame>.npz``) against the ground truth of ``gt_inputs``.
 
     Returns {"config", "frames", "frames_without_prediction", "objects": [records],
     "table": summarize(all), "table_40m": summarize(within 40 m)}. Ground-truth frames with no
     prediction are skipped and listed (so a run on part of a data set can be scored); no match
-    at all is an error.
+    at all is an error. ``jobs``: worker processes for the per-frame work (reading, matching,
+    entropy; 0 = every core; the report is the same whatever the number); ``progress``: a bar
+    over the frames on a terminal.
     """
     from ..io.readers import open_inputs
-    from ..io.writers import read_segments
+    from ..parallel import map_in_order
 
     if isinstance(gt_inputs, (str, os.PathLike)):
         gt_inputs = [os.fspath(gt_inputs)]
-    records, frames, unpredicted, entropy = [], [], [], []
+    items, unpredicted = [], []
     for ds in open_inputs(gt_inputs):
         for i in range(len(ds)):
             pred = os.path.join(pred_dir, f"{ds.frames[i]}.npz")
             if not os.path.exists(pred):
                 unpredicted.append(ds.frames[i])
-                continue
-            scan = ds[i]
-            if scan.gt_boxes is None:
-                continue
-            segs = read_segments(pred)
-            if len(segs.labels) != len(scan.points):
-                raise InputError(f"{len(segs.labels)} labels for a scan of {len(scan.points)} points "
-                                 f"({scan.path}); segmented from another scan?", pred)
-            for r in match_objects(segs.labels, object_point_sets(scan, cfg.box_margin), cfg):
-                r["frame"] = scan.frame
-                records.append(r)
-            frames.append(scan.frame)
-            if scan.semantic is not None and scan.instance is not None:
-                ose, use = segmentation_entropy(entropy_gt_clusters(scan.points, scan.semantic, scan.instance),
-                                                segs.labels)
-                entropy.append({"frame": scan.frame, "ose": ose, "use": use})
+            else:
+                items.append((ds, i, pred))
+    records, frames, entropy = [], [], []
+    for res in map_in_order(FrameMatch(cfg), items, _load_frame, jobs,
+                            dict(desc="segmentation", unit="frame") if progress else None):
+        if res is None:
+            continue
+        frame, recs, ent = res
+        records.extend(recs)
+        frames.append(frame)
+        if ent is not None:
+            entropy.append(ent)
     if not frames:
         raise InputError("no predicted <frame>.npz matches a ground-truth frame", pred_dir)
     out = {"config": {"iou_threshold": cfg.iou_threshold, "min_gt_points": cfg.min_gt_points},
