@@ -1,10 +1,17 @@
-"""--jobs on `delis eval`: the same report as --jobs 1, on real KITTI frames."""
+"""--jobs on `delis eval` and on `delis train`'s data collection: the same report and the same
+training set as --jobs 1, on real KITTI frames; Ctrl-C while the workers collect the data."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import KITTI, OBJECT_ROOT, SEQUENCE, need
@@ -93,3 +100,89 @@ def test_eval_with_jobs_prints_the_report_of_one_job(predictions, name, capsys):
     assert "Segmentation:" in runs["2", False]
     code, _, err = cli(["eval", "--gt", gt, "--pred", pred, "--jobs", "-1"], capsys)
     assert code == 2 and "--jobs" in err
+
+
+def _same_clusters(a, b) -> bool:
+    return (len(a) == len(b) and all(np.array_equal(p, q) and p.dtype == q.dtype for p, q in zip(a.points, b.points))
+            and np.array_equal(a.labels, b.labels) and list(a.groups) == list(b.groups)
+            and list(a.kinds) == list(b.kinds))
+
+
+def test_training_data_with_jobs_is_the_data_of_one_job(tmp_path):
+    from delis.model.data import ClusterSet, load_data, scan_rng
+
+    root = object_subset(tmp_path, 4)
+    need(SEQUENCE)
+    rng = np.random.default_rng(0)
+    cut = tmp_path / "cut.npz"          # a cluster file between the two scan inputs: order kept
+    np.savez(cut, points=rng.normal(size=(5, 32, 3)).astype(np.float32), label=np.arange(5) % 4)
+    specs = [root, cut, SEQUENCE]
+    # few background segments per scan, so that each scan draws which to keep
+    one = load_data(specs, background=True, max_background=4, seed=3, progress=False)
+    two = load_data(specs, background=True, max_background=4, seed=3, progress=False, jobs=2)
+    assert _same_clusters(one, two)
+    kinds = list(one.kinds)
+    assert kinds.count("cluster") == 5 and kinds.count("background") > 20 and kinds.count("gt") > 20
+    first_cut = kinds.index("cluster")
+    assert all(g.startswith(str(root)) for g in one.groups[:first_cut])
+    assert all(g.startswith(str(SEQUENCE)) for g in one.groups[first_cut + 5:])
+    # each scan has its own generator: another seed draws other background segments, the same objects
+    other = load_data(specs, background=True, max_background=4, seed=4, progress=False, jobs=2)
+    assert not _same_clusters(one, other)
+    gt = lambda s: s.subset(np.flatnonzero(s.kinds == "gt"))  # noqa: E731
+    assert _same_clusters(gt(one), gt(other))
+    a, b = scan_rng(3, (0, 0, 1)), scan_rng(3, (0, 0, 1))
+    assert a.integers(1 << 30) == b.integers(1 << 30) != scan_rng(3, (0, 0, 2)).integers(1 << 30)
+    assert isinstance(one, ClusterSet)
+
+
+def test_train_with_jobs_trains_on_the_same_data_to_the_same_weights(tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    from delis.model.checkpoint import read_checkpoint
+
+    need(OBJECT_ROOT)
+    runs = {}
+    for jobs in ("1", "2"):
+        out = tmp_path / f"m{jobs}.pt"
+        code, stdout, err = cli(["train", OBJECT_ROOT, "--background", "--out", out, "--epochs", "1",
+                                 "--threads", "1", "--jobs", jobs], capsys)
+        assert code == 0, err
+        runs[jobs] = (err.splitlines()[0], json.loads(stdout), read_checkpoint(out))
+    assert runs["1"][0] == runs["2"][0] and runs["1"][0].startswith("delis: training on ")   # same objects
+    assert runs["1"][1] == runs["2"][1]
+    w1, w2 = runs["1"][2]["state_dict"], runs["2"][2]["state_dict"]
+    assert w1.keys() == w2.keys() and all(torch.equal(w1[k], w2[k]) for k in w1)
+
+
+def _children(pid: int) -> list[str]:
+    try:
+        return Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+
+
+def test_ctrl_c_while_workers_collect_the_training_data(tmp_path):
+    """Ctrl-C (to the whole process group, as a terminal sends it) while 2 workers segment the raw
+    drive's 108 scans: one message, no traceback from the workers, exit 130, no checkpoint."""
+    need(DRIVE)
+    pytest.importorskip("pykitti")
+    if not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists():
+        pytest.skip("needs /proc/PID/task/PID/children to see the workers start")
+    out = tmp_path / "m.pt"
+    p = subprocess.Popen([sys.executable, "-m", "delis", "train", str(DRIVE), "--background", "--jobs", "2",
+                          "--epochs", "1", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and len(_children(p.pid)) < 2 and p.poll() is None:
+            time.sleep(0.02)
+        assert len(_children(p.pid)) >= 2, "the workers did not start"
+        time.sleep(0.3)
+        os.killpg(p.pid, signal.SIGINT)
+        stdout, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:   # hung: leave no process behind
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    assert err.strip() == "delis: interrupted while collecting the training data; nothing saved", err
+    assert stdout == "" and not out.exists()

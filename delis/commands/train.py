@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from ._common import default, warn
+from ._common import default, jobs_option, warn
 
 
 def _tc(name):
@@ -53,11 +53,14 @@ RECIPE = {"width": 0.125, "tnet_width": 0.0625}
 @click.option("--extent/--no-extent", "extent", default=_mc("extent_features"), show_default=True,
               help="Feed the cluster's size in metres (length, width, height, radius) after pooling.")
 @click.option("--threads", type=int, default=None, help="Torch CPU threads [default: torch's choice].")
-@click.option("--seed", type=int, default=_tc("seed"), show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=_tc("seed"), show_default=True,
+              help="Seed of every random draw: the background segments kept per scan, the held-out "
+                   "share, point draws, augmentation, initial weights.")
 @click.option("--log-epochs", is_flag=True, help="One line per epoch on stderr (losses, accuracy), e.g. for a log file.")
 @click.option("--overwrite", is_flag=True, help="Replace MODEL if it exists.")
+@jobs_option(" that collect the objects from scan inputs (the data are the same whatever the number)")
 def command(data, out, val, background, epochs, patience, batch_size, lr, label_smoothing, balance, width,
-            tnet_width, input_tnet, feature_tnet, extent, threads, seed, log_epochs, overwrite):
+            tnet_width, input_tnet, feature_tnet, extent, threads, seed, log_epochs, overwrite, jobs):
     """Train the PointNet classifier (Car, Pedestrian, Cyclist, Misc).
 
     DATA is a pre-cut cluster file (.npz with `points` (K, M, 3) metres, `label`,
@@ -69,20 +72,26 @@ def command(data, out, val, background, epochs, patience, batch_size, lr, label_
     Examples:
       delis train kitti/object/training --val val.npz --out my_model.pt
       delis train train.npz sim/ --background --width 0.5 --out my_model.pt
+      delis train kitti/object/training --background --jobs 0 --out my_model.pt
       delis classify val.npz --model my_model.pt --report
     """
     from ..errors import ConfigError, OutputExistsError
-    from ..model.checkpoint import save_checkpoint
     from ..model.data import CLASSES, load_data
-    from ..model.pointnet import PointNetConfig, count_parameters
-    from ..model.train import TrainConfig, train_model
 
     if os.path.exists(out) and not overwrite:
         raise OutputExistsError("output exists; pass --overwrite to replace it", out)
     if epochs < 1 or batch_size < 2 or width <= 0 or lr <= 0:
         raise ConfigError("--epochs >= 1, --batch-size >= 2, --width > 0 and --lr > 0 are needed")
-    tr = load_data(data, background=background, seed=seed)
-    va = load_data(val, seed=seed) if val else None
+    try:   # before torch is imported: the workers are forked from a process without it
+        tr = load_data(data, background=background, seed=seed, jobs=jobs)
+        va = load_data(val, seed=seed, jobs=jobs) if val else None
+    except KeyboardInterrupt:
+        click.echo("delis: interrupted while collecting the training data; nothing saved", err=True)
+        sys.exit(130)
+    from ..model.checkpoint import save_checkpoint
+    from ..model.pointnet import PointNetConfig, count_parameters
+    from ..model.train import TrainConfig, train_model
+
     if not tr.has_labels:
         raise ConfigError("the training data has clusters without labels")
     click.echo(f"delis: training on {len(tr)} objects {tr.class_counts()}"

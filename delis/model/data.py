@@ -336,19 +336,62 @@ def inputs_from_raw(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return normalize_with_features(raw)
 
 
+def scan_rng(seed: int, key: tuple[int, ...]) -> np.random.Generator:
+    """The random generator of one scan in :func:`load_data`: seeded from the run's ``seed`` and the
+    scan's position ``key`` (input, dataset of the input, scan), so that each scan draws the same
+    numbers in whichever process and order it is read (``SeedSequence(seed, spawn_key=key)``, what
+    ``SeedSequence(seed).spawn`` gives its children)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=tuple(int(k) for k in key)))
+
+
+def _load_scan_item(item):
+    """(key, group prefix, scan) of a (dataset, index, key, spec) item of :func:`load_data`."""
+    ds, i, key, spec = item
+    return key, spec, ds[i]
+
+
+class ScanClusters:
+    """The per-scan work of :func:`load_data` (picklable; runs in a worker with ``jobs``):
+    (key, spec, scan) -> the scan's :class:`ClusterSet` (:func:`clusters_from_scan` with the
+    scan's own generator, :func:`scan_rng`), its groups ``<spec>:<frame>``."""
+
+    def __init__(self, margin: float, min_points: int, background: bool, pipeline_cfg, max_background: int,
+                 seed: int):
+        self.margin, self.min_points, self.background = margin, min_points, background
+        self.pipeline_cfg, self.max_background, self.seed = pipeline_cfg, max_background, seed
+
+    def setup(self) -> None:
+        pass
+
+    def __call__(self, payload) -> ClusterSet:
+        key, spec, scan = payload
+        cs = clusters_from_scan(scan, self.margin, self.min_points, self.background, self.pipeline_cfg,
+                                self.max_background, scan_rng(self.seed, key))
+        cs.groups = np.array([f"{spec}:{scan.frame}"] * len(cs), dtype=object)
+        return cs
+
+
 def load_data(specs, background: bool = False, pipeline_cfg=None, margin: float = 0.2,
               min_points: int = 10, max_background: int = 30, seed: int = 0,
-              progress: bool = True) -> ClusterSet:
+              progress: bool = True, jobs: int | None = None) -> ClusterSet:
     """Labelled clusters from every spec: a cluster file (``.npz`` with ``points``, ``.h5``) or
     any scan input :func:`delis.io.readers.open_inputs` reads, with ground truth (KITTI
     object roots with label_2, SemanticKITTI sequences with labels, simulated scenes).
-    Each object's group is ``<spec>:<frame>`` (for leave-frames-out splits)."""
-    import sys
+    Each object's group is ``<spec>:<frame>`` (for leave-frames-out splits).
+
+    Every spec is opened (and cluster files read) first; then the scans are turned into clusters,
+    in ``jobs`` worker processes (0 = every core; default one, here), with one bar over all scans
+    on a terminal (``progress``). The random draws of a scan (which background segments to keep
+    when there are more than ``max_background``) come from its own generator, :func:`scan_rng`
+    (``seed`` and the scan's position), so the set is the same whatever ``jobs`` is.
+    """
     import zipfile
 
-    rng = np.random.default_rng(seed)
-    sets = []
-    for spec in specs:
+    from ..parallel import map_in_order
+
+    parts: list = []        # in input order: a ClusterSet, or (spec, the slice of a dataset's scans in `items`)
+    items: list = []
+    for k, spec in enumerate(specs):
         spec = os.fspath(spec)
         ext = os.path.splitext(spec)[1].lower()
         if ext in (".h5", ".hdf5") or (ext == ".npz" and os.path.isfile(spec)):
@@ -361,22 +404,24 @@ def load_data(specs, background: bool = False, pipeline_cfg=None, margin: float 
                 if not is_cluster_file(keys):
                     raise InputError("a segment npz has no labels to train on; give a cluster file or "
                                      "scans with ground truth", spec)
-            sets.append(load_cluster_file(spec))
+            parts.append(load_cluster_file(spec))
             continue
         from ..io.readers import open_inputs
 
-        for ds in open_inputs([spec]):
-            it = range(len(ds))
-            if progress:
-                from ..progress import progress as _progress
-                it = _progress(it, desc=os.path.basename(spec.rstrip("/")) or spec, unit="scan",
-                               file=sys.stderr, leave=False)
-            n_before = len(sets)
-            for i in it:
-                scan = ds[i]
-                cs = clusters_from_scan(scan, margin, min_points, background, pipeline_cfg, max_background, rng)
-                cs.groups = np.array([f"{spec}:{scan.frame}"] * len(cs), dtype=object)
-                sets.append(cs)
-            if sum(len(s) for s in sets[n_before:]) == 0:
-                raise InputError("no labelled objects found (needs label_2/ or per-point labels)", spec)
+        for d, ds in enumerate(open_inputs([spec])):
+            first = len(items)
+            items += [(ds, i, (k, d, i), spec) for i in range(len(ds))]
+            parts.append((spec, slice(first, len(items))))
+    task = ScanClusters(margin, min_points, background, pipeline_cfg, max_background, seed)
+    per_scan = map_in_order(task, items, _load_scan_item, jobs, dict(desc="scans", unit="scan") if progress else None)
+    sets = []
+    for part in parts:
+        if isinstance(part, ClusterSet):
+            sets.append(part)
+            continue
+        spec, sl = part
+        got = per_scan[sl]
+        if sum(len(s) for s in got) == 0:
+            raise InputError("no labelled objects found (needs label_2/ or per-point labels)", spec)
+        sets += got
     return ClusterSet.concat(sets)
