@@ -193,8 +193,8 @@ def segmentation_entropy(gt: np.ndarray, pred: np.ndarray) -> tuple[float, float
 
 
 def _load_frame(item):
-    """(frame, scan, segments) of a (dataset, index, prediction path) item; no segments (None) for a
-    frame without ground truth (its prediction is not read)."""
+    """(scan, segments, prediction path) of a (dataset, index, prediction path) item; no segments
+    (None) for a frame without ground truth (its prediction is not read)."""
     from ..io.writers import read_segments
 
     ds, i, pred = item
