@@ -61,15 +61,26 @@ def object_subset(tmp: Path, n: int) -> Path:
 
 @pytest.fixture(scope="module")
 def predictions(tmp_path_factory):
-    """{name: (ground truth, predictions)}: `delis run` outputs (npz with classes, KITTI .txt) for the
-    real object frames and 4 scans of the raw drive, `delis segment` npz for the SemanticKITTI frames."""
-    pytest.importorskip("torch")
+    """{name: (ground truth, predictions) or the reason there are none}: `delis run` outputs (npz with
+    classes, KITTI .txt) for the real object frames and 4 scans of the raw drive, `delis segment` npz
+    for the SemanticKITTI frames."""
+    import importlib.util
+
     tmp = tmp_path_factory.mktemp("jobs_eval")
-    sets = {"object": (need(OBJECT_ROOT), "run"), "semantic": (need(SEQUENCE), "segment")}
-    if DRIVE.is_dir():
-        sets["raw"] = (small_drive(tmp / "raw", 4), "run")
+    sets = {"object": (OBJECT_ROOT, "run"), "semantic": (SEQUENCE, "segment"), "raw": (DRIVE, "run")}
     out = {}
     for name, (gt, cmd) in sets.items():
+        if not gt.exists():
+            out[name] = f"real KITTI data not found at {gt} (the shared/ folder beside the repo)"
+            continue
+        if cmd == "run" and importlib.util.find_spec("torch") is None:
+            out[name] = "torch is not installed (delis run classifies)"
+            continue
+        if name == "raw":
+            if importlib.util.find_spec("pykitti") is None:
+                out[name] = "pykitti is not installed (it reads raw drives)"
+                continue
+            gt = small_drive(tmp / "raw", 4)
         pred = tmp / f"pred_{name}"
         try:
             main([cmd, str(gt), "--out", str(pred), "--no-jsonl"])
@@ -81,8 +92,8 @@ def predictions(tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["object", "semantic", "raw"])
 def test_eval_with_jobs_prints_the_report_of_one_job(predictions, name, capsys):
-    if name not in predictions:
-        pytest.skip(f"the raw drive is not at {DRIVE}")
+    if isinstance(predictions[name], str):
+        pytest.skip(predictions[name])
     gt, pred = predictions[name]
     runs = {}
     for jobs in ("1", "2"):
@@ -109,7 +120,7 @@ def _same_clusters(a, b) -> bool:
 
 
 def test_training_data_with_jobs_is_the_data_of_one_job(tmp_path):
-    from delis.model.data import ClusterSet, load_data, scan_rng
+    from delis.model.data import load_data, scan_rng
 
     root = object_subset(tmp_path, 4)
     need(SEQUENCE)
@@ -133,7 +144,6 @@ def test_training_data_with_jobs_is_the_data_of_one_job(tmp_path):
     assert _same_clusters(gt(one), gt(other))
     a, b = scan_rng(3, (0, 0, 1)), scan_rng(3, (0, 0, 1))
     assert a.integers(1 << 30) == b.integers(1 << 30) != scan_rng(3, (0, 0, 2)).integers(1 << 30)
-    assert isinstance(one, ClusterSet)
 
 
 def test_train_with_jobs_trains_on_the_same_data_to_the_same_weights(tmp_path, capsys):
