@@ -70,6 +70,25 @@ class RunTask(ClassifyTask):
         return self.det.detect(scan)
 
 
+def bundled_export_ok() -> bool:
+    """Whether the bundled model's numpy export is there and made from the bundled checkpoint."""
+    from ..model.checkpoint import BUNDLED_MODEL
+    from ..model.numpy_net import sha256_of
+
+    npz = BUNDLED_MODEL.with_suffix(".npz")
+    if not npz.exists():
+        return False
+    import json
+
+    import numpy as np
+
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            return json.loads(str(z["meta"])).get("source_sha256") == sha256_of(BUNDLED_MODEL)
+    except (OSError, ValueError, KeyError):
+        return False
+
+
 def check_model_path(model_path) -> None:
     """A missing --model file is found before any work starts."""
     from ..errors import ModelError
@@ -143,12 +162,16 @@ def command(inputs, out, model_path, jsonl, frame, threads, complete_boxes, shap
     items = scan_items(inputs, frame)
     batch = Batch(overwrite, skip_existing, keep_going, jobs, executor, ray_address)
     outputs = scan_outputs(out)
-    if local_workers(jobs, executor):
-        # local workers segment (the bulk of the work); this process classifies (about 12 ms a scan)
-        # and writes. Its import of torch and the model load overlap the workers' first scans, and
-        # the workers need no torch at all. The same functions run in the same order: the same bytes.
+    if local_workers(jobs, executor) and not (det.model is None and bundled_export_ok()):
+        # a checkpoint that needs torch: local workers segment (the bulk of the work); this process
+        # classifies (about 12 ms a scan) and writes. Its import of torch and the model load overlap
+        # the workers' first scans, and the workers need no torch at all. The same functions run in
+        # the same order: the same bytes.
         task, post = SegmentTask(det), ClassifyTask(det)
     else:
+        # one process, Ray, or local workers with the bundled model, which runs in numpy (no torch
+        # to import, the model loads in milliseconds): every worker segments and classifies, and
+        # this process only writes
         task, post = RunTask(det, ship_model=executor == "ray"), None
     batch.run(items, item_name, outputs, load_scan, task, classified_writer(out, jsonl, overwrite, min_score),
               post=post)

@@ -2,7 +2,9 @@
 
 :class:`Classifier` loads a checkpoint (the bundled model by default) and classifies
 resampled clusters in metres ((K, 128, 3), as in a segment npz's ``raw_points``) or
-already-normalised ones with their extents. torch is imported when a Classifier is made.
+already-normalised ones with their extents. The bundled model runs in numpy from its exported
+arrays (:mod:`delis.model.numpy_net`), without torch; any other checkpoint imports torch when
+the Classifier is made.
 """
 
 from __future__ import annotations
@@ -18,10 +20,13 @@ from .data import CLASSES, inputs_from_raw
 class Classifier:
     """A loaded model. ``Classifier(path=None, threads=None)``; path None = the bundled model.
 
-    Attributes: classes (tuple of names, in the model's order), n_points, path, meta,
-    model (the :class:`PointNet`, eval mode). With ``fast=True`` (default) predictions go
-    through :class:`delis.model.fast.FastPointNet` (batch norms folded, same logits to
-    float32 rounding, about 1.5x faster on one core); ``fast=False`` runs the module itself.
+    Attributes: classes (tuple of names, in the model's order), n_points, path, meta, backend
+    (``"numpy"`` or ``"torch"``), model (the :class:`PointNet`, eval mode; loaded with torch on
+    first use). With ``fast=True`` (default) the bundled model runs in numpy from its export
+    (:class:`delis.model.numpy_net.NumpyPointNet`, one BLAS thread, no torch import), other
+    checkpoints through :class:`delis.model.fast.FastPointNet` (batch norms folded, same logits
+    to float32 rounding, about 1.5x faster on one core); ``fast=False`` runs the torch module
+    itself. threads: torch CPU threads (the torch backend only).
 
     misc_bias: added to the Misc logit (a prior against false alarms: background segments far
     outnumber objects in a scan); None = the model's own: for segments with a shape model its
@@ -37,28 +42,41 @@ class Classifier:
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None,
                  fast: bool = True, misc_bias: float | None = None, shape_model: bool | str | os.PathLike = True):
-        import torch
-
-        from .checkpoint import load_checkpoint
-
-        if threads:
-            torch.set_num_threads(threads)
         self.path = os.fspath(path) if path is not None else str(BUNDLED_MODEL)
-        model, ckpt = load_checkpoint(self.path)
-        self.model = model.eval()
-        if fast:
-            from .fast import FastPointNet
+        self._torch_model = None
+        self._numpy = None
+        if path is None and fast:
+            # the bundled model's exported arrays: no torch import (delis.model.numpy_net)
+            from .numpy_net import NumpyPointNet
 
-            self._net = FastPointNet(self.model)
+            self._numpy = NumpyPointNet.load(BUNDLED_MODEL.with_suffix(".npz"), BUNDLED_MODEL)
+        if self._numpy is not None:
+            self.classes, self.n_points = self._numpy.classes, self._numpy.n_points
+            self.meta = self._numpy.meta
+            self.n_context = self._numpy.n_context
         else:
-            def _net(x, e, c=None):
-                with torch.inference_mode():
-                    return self.model(x, e, c)[0]
+            import torch
 
-            self._net = _net
-        self.classes = tuple(ckpt["classes"])
-        self.n_points = int(ckpt["n_points"])
-        self.meta = ckpt.get("meta", {})
+            from .checkpoint import load_checkpoint
+
+            if threads:
+                torch.set_num_threads(threads)
+            model, ckpt = load_checkpoint(self.path)
+            self._torch_model = model.eval()
+            if fast:
+                from .fast import FastPointNet
+
+                self._net = FastPointNet(model)
+            else:
+                def _net(x, e, c=None):
+                    with torch.inference_mode():
+                        return model(x, e, c)[0]
+
+                self._net = _net
+            self.classes = tuple(ckpt["classes"])
+            self.n_points = int(ckpt["n_points"])
+            self.meta = ckpt.get("meta", {})
+            self.n_context = int(model.cfg.context_features)
         self.shape = None
         if shape_model is not None and shape_model is not False:
             from .shape import load_shape_model
@@ -75,8 +93,22 @@ class Classifier:
         self.misc_bias = float(own.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
         # the network alone (pre-cut clusters, predict_*): the bias given, else the checkpoint's
         self._pointnet_bias = float(self.meta.get("misc_logit_bias", 0.0) if misc_bias is None else misc_bias)
-        self.n_context = int(self.model.cfg.context_features)
         self._misc = self.classes.index("Misc") if "Misc" in self.classes else None
+
+    @property
+    def model(self):
+        """The :class:`~delis.model.pointnet.PointNet` (eval mode); loaded with torch on first use
+        when the classifier runs the bundled model's numpy export."""
+        if self._torch_model is None:
+            from .checkpoint import load_checkpoint
+
+            self._torch_model = load_checkpoint(self.path)[0].eval()
+        return self._torch_model
+
+    @property
+    def backend(self) -> str:
+        """``"numpy"`` (the bundled model's export, no torch) or ``"torch"``."""
+        return "numpy" if self._numpy is not None else "torch"
 
     def predict_inputs(self, points: np.ndarray, extent: np.ndarray, batch: int = 256,
                        context: np.ndarray | None = None, misc_bias: float | None = None) -> np.ndarray:
@@ -89,10 +121,20 @@ class Classifier:
         (``meta["misc_logit_bias"]``)."""
         if misc_bias is None:
             misc_bias = self._pointnet_bias
-        import torch
-
         if len(points) == 0:
             return np.zeros((0, len(self.classes)), np.float32)
+        if self._numpy is not None:
+            c = None
+            if self.n_context and context is not None:
+                c = np.asarray(context)[:, :self.n_context]
+            logits = self._numpy(points, extent, c).astype(np.float64)
+            if misc_bias and self._misc is not None:
+                logits[:, self._misc] += misc_bias
+            logits -= logits.max(1, keepdims=True)
+            p = np.exp(logits)
+            return (p / p.sum(1, keepdims=True)).astype(np.float32)
+        import torch
+
         out = []
         with torch.inference_mode():
             for s in range(0, len(points), batch):
