@@ -228,6 +228,10 @@ def main(argv=None) -> int:
             if args.context else [],
             "parameters": count_parameters(model), "train_config": hist["config"]}
     save_checkpoint(args.out, model, CLASSES, 128, meta=meta)
+    # the numpy export beside it, which delis runs instead of importing torch (delis.model.numpy_net)
+    from delis.model.numpy_net import save_export
+
+    save_export(Path(args.out).with_suffix(".npz"), args.out)
     summary = {"out": args.out, "size_bytes": os.path.getsize(args.out), "parameters": count_parameters(model),
                "val_accuracy": fig["accuracy"], "val_per_class": fig["per_class"], "confusion": fig["confusion"],
                "val_accuracy_without_misc_bias": fig0["accuracy"], "val_per_class_without_misc_bias": fig0["per_class"],
