@@ -252,3 +252,11 @@ def test_ctrl_c_in_train_saves_the_best_checkpoint_so_far(tmp_path):
     _, ckpt = load_checkpoint(out)
     assert ckpt["meta"]["interrupted"] is True and ckpt["meta"]["best_epoch"] >= 1
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+
+
+@pytest.mark.parametrize("command", ["segment", "classify", "run", "simulate"])
+def test_a_negative_seed_is_a_usage_error_not_a_traceback(command, tmp_path):
+    target = ["--out", tmp_path / "out"] if command == "simulate" else [tmp_path / "x.bin"]
+    code, _, err = delis(command, *target, "--seed", "-1", cwd=tmp_path)
+    assert code == 2
+    assert "Invalid value for '--seed'" in err and "Traceback" not in err

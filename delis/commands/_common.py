@@ -86,7 +86,8 @@ def segment_options(f: Callable) -> Callable:
     for flag, ci, name, kw in reversed(_OPTIONS):
         dest = "opt_" + flag.split("/")[0].lstrip("-").replace("-", "_")
         f = click.option(flag, dest, default=default(classes[ci], name), show_default=True, **kw)(f)
-    f = click.option("--seed", default=0, show_default=True, help="Seed for the resampling.")(f)
+    f = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+                     help="Seed for the resampling.")(f)
     return f
 
 

@@ -40,7 +40,8 @@ def _is_cluster_file(path: str) -> bool:
                    "(instead of the JSON Lines, unless --jsonl).")
 @click.option("--jsonl/--no-jsonl", default=None, help="JSON Lines on stdout, one object per cluster "
                                                        "[default: on, off with --report].")
-@click.option("--seed", default=0, show_default=True, help="Seed for resampling clusters of cluster files.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed for resampling clusters of cluster files.")
 @classifier_options
 @batch_options
 @parallel_options

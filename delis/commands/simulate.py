@@ -15,7 +15,8 @@ def _columns_default() -> int:
 @click.command("simulate")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output KITTI object folder.")
 @click.option("--scenes", default=1, show_default=True, type=click.IntRange(min=1), help="Number of scans.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Random seed; same seed, same bytes.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Random seed; same seed, same bytes.")
 @click.option("--start", default=0, show_default=True, type=click.IntRange(min=0),
               help="Index of the first frame (frames are named NNNNNN from it).")
 @click.option("--columns", default=_columns_default(), type=click.IntRange(min=16), show_default=True,
