@@ -427,6 +427,54 @@ def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
     return out
 
 
+#: The Misc priors the nested choice tries, and its rule: the lowest prior (the most objects named)
+#: whose false alarms per scan stay within these budgets on the folds it is chosen on (the
+#: issue's targets, 0.5 in the camera's view and 2 all round, with a fifth kept in hand). Fixed
+#: before any figure of the combined model was seen at a prior other than 0 and 1.
+PRIOR_GRID = tuple(float(b) for b in np.round(np.arange(-2.0, 1.01, 0.25), 2))
+FA_BUDGET = {"camera": 0.4, "360": 1.6}
+
+
+def with_prior(p: np.ndarray, bias: float) -> np.ndarray:
+    """Probabilities with ``bias`` added to the Misc logit (exact on the softmax)."""
+    from delis.model.data import CLASSES
+
+    q = np.array(p, dtype=np.float64)
+    if len(q):
+        q[:, CLASSES.index("Misc")] *= np.exp(bias)
+        q /= q.sum(1, keepdims=True)
+    return q
+
+
+def choose_prior(real, probs: dict, args, folds: set[str]) -> float:
+    """The prior of :data:`PRIOR_GRID` that the rule (:data:`FA_BUDGET`) picks on these folds' scans."""
+    sub = {k: p for k, p in probs.items() if any(d["fold"] in folds and f"{d['source']}/{d['frame']}" == k
+                                                    for d in real)}
+    for b in PRIOR_GRID:
+        rep = evaluate(real, sub, args, b, ap=False)
+        ok = True
+        for group, budget in FA_BUDGET.items():
+            n = rep["scans"].get(group, 0)
+            fa = sum(v for k, v in rep["false_alarms"].items() if k.startswith(group + "/"))
+            ok &= not n or fa / n <= budget
+        if ok:
+            return b
+    return PRIOR_GRID[-1]
+
+
+def nested_prior(real, probs: dict, args) -> tuple[dict, dict[str, float], float]:
+    """(probabilities with each fold's own prior applied, {fold: prior}, the prior chosen on every fold):
+    each fold's prior is chosen by :func:`choose_prior` on the other folds' scans only."""
+    folds = sorted({d["fold"] for d in real if f"{d['source']}/{d['frame']}" in probs})
+    chosen = {f: choose_prior(real, probs, args, set(folds) - {f}) for f in folds}
+    out = {}
+    for d in real:
+        k = f"{d['source']}/{d['frame']}"
+        if k in probs:
+            out[k] = with_prior(probs[k], chosen[d["fold"]])
+    return out, chosen, choose_prior(real, probs, args, set(folds))
+
+
 def fold_groups(folds: list[str], n: int) -> list[list[str]]:
     """One group per fold, or ``n`` groups of whole folds (round robin, for the cheaper ablation)."""
     if not n or n >= len(folds):
@@ -736,6 +784,17 @@ def main(argv=None) -> int:
             print(f"\n### {title}, all sources, leave-one-drive-out, Misc prior {mb}\n")
             print(tables(rep))
             report[name][str(mb)] = {k: v for k, v in rep.items() if k != "objects"} | {"summary": summary_row(rep)}
+        if name == "combined":
+            nested, chosen, overall = nested_prior(real, pr, args)
+            rep = evaluate(real, nested, args, 0.0)
+            print(f"\n### {title}, all sources, leave-one-drive-out, Misc prior chosen per fold on the other "
+                  f"folds (the lowest of {PRIOR_GRID[0]}..{PRIOR_GRID[-1]} with false alarms per scan within "
+                  f"{FA_BUDGET}; on every fold: {overall})\n")
+            print("priors per fold: " + ", ".join(f"{f} {b}" for f, b in chosen.items()) + "\n")
+            print(tables(rep))
+            report[name]["nested"] = {k: v for k, v in rep.items() if k != "objects"} | {
+                "summary": summary_row(rep), "priors": chosen, "prior_all_folds": overall,
+                "grid": PRIOR_GRID, "budget": FA_BUDGET}
     write_records(real, probs, out / "oof_clusters.npz", shape)
     report["seconds"] = round(time.time() - t0, 1)
     from delis.io.writers import atomic_write
