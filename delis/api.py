@@ -87,10 +87,11 @@ class Detector:
     model: a checkpoint path, or None for the bundled model. It is loaded once, on the first
         :meth:`classify` or :meth:`detect` (segmenting alone never loads torch).
     threads: torch CPU threads (None: 1, as ``delis run``; the scores' last bits depend on the
-        thread count). misc_bias: added to the Misc logit
-        (None: the model's own). shape_model: combine the PointNet with the bundled shape model
-        (True, ``--shape-model``, default), with the one at a path, or not (False). complete_boxes: grow Car/Pedestrian/Cyclist boxes to their
-        class's size away from the sensor (``--complete-boxes``, default) or keep the fitted ones.
+        thread count; the bundled model runs in numpy, on one thread). misc_bias: added to the
+        Misc logit (None: the model's own). shape_model: combine the PointNet with the bundled
+        shape model (True, ``--shape-model``, default), with the one at a path, or not (False).
+        complete_boxes: grow Car/Pedestrian/Cyclist boxes to their class's size away from the
+        sensor (``--complete-boxes``, default) or keep the fitted ones.
     **options: the pipeline options of ``delis segment``/``run`` under their flag names
         (``method="hdbscan"``, ``radius=0.3``, ``ground="z"``, ``z_cut=-1.6``, ``camera_fov=True``,
         ``seed=0`` ...), with the same defaults; see :attr:`options`. An unknown name is a TypeError.

@@ -118,8 +118,9 @@ def cached_gather(path: str | None = None, **kw):
 
     from delis.pipeline import PipelineConfig
 
-    path = path or os.path.join("/tmp", f"delis_box_gather_{os.getuid()}_{kw.get('raw_step', 1)}"
-                                        f"{'_segs' if kw.get('keep_segments') else ''}_{stage_key(PipelineConfig())}.pkl")
+    segs = "_segs" if kw.get("keep_segments") else ""
+    path = path or os.path.join("/tmp", f"delis_box_gather_{os.getuid()}_{kw.get('raw_step', 1)}{segs}"
+                                        f"_{stage_key(PipelineConfig())}.pkl")
     if os.path.exists(path):
         with open(path, "rb") as f:
             return pickle.load(f)
