@@ -346,32 +346,41 @@ def predict(model, d: dict) -> np.ndarray:
     return torch.softmax(logits, 1).numpy()
 
 
-def run_lodo(real, sim, thesis, sources: set[str], args, pred_cache: Path, tag: str) -> dict[str, np.ndarray]:
-    """{(source/frame): probs} for every real scan, each from the model of its own fold."""
+def per_fold_group(real, args, pdir: Path, fit) -> dict[str, np.ndarray]:
+    """{(source/frame): probs} for every real scan of the folds (``--folds``), one ``fit(group)``
+    per group of held-out folds (:func:`fold_groups`), which returns {key: probs} of that group's
+    scans; each group's result is cached in ``pdir``."""
     folds = sorted({d["fold"] for d in real})
     if args.folds:
         folds = [f for f in folds if f in set(args.folds.split(","))]
-    key = hashlib.sha1(json.dumps({"r": recipe(args), "s": sorted(sources), "g": args.group_folds,
-                                   "stage": args.stage_key}, sort_keys=True).encode()).hexdigest()[:10]
-    pdir = pred_cache / f"{tag}_{key}"
     pdir.mkdir(parents=True, exist_ok=True)
-    groups = fold_groups(folds, args.group_folds)
     out = {}
-    for gi, group in enumerate(groups):
+    for gi, group in enumerate(fold_groups(folds, args.group_folds)):
         f = pdir / f"group{gi}_{'+'.join(group)}.npz"
         if f.exists():
             with np.load(f, allow_pickle=False) as z:
                 out.update({k: z[k] for k in z.files})
             continue
+        probs = fit(group)
+        np.savez(f, **probs)
+        out.update(probs)
+    return out
+
+
+def run_lodo(real, sim, thesis, sources: set[str], args, pred_cache: Path, tag: str) -> dict[str, np.ndarray]:
+    """{(source/frame): probs} for every real scan, each from the model of its own fold."""
+    key = hashlib.sha1(json.dumps({"r": recipe(args), "s": sorted(sources), "g": args.group_folds,
+                                   "stage": args.stage_key}, sort_keys=True).encode()).hexdigest()[:10]
+
+    def fit(group):
         t = time.time()
         train = training_set(real, sim, set(group), sources, thesis, args)
         model, hist = train_fold(train, args, args.context)
-        probs = {f"{d['source']}/{d['frame']}": predict(model, d) for d in real if d["fold"] in group}
-        np.savez(f, **probs)
-        out.update(probs)
         log(f"{tag}: fold {'+'.join(group)}: trained on {len(train)} objects {train.class_counts()} "
             f"({hist['epochs_run']} epochs, best {hist['best_epoch'] + 1}) in {time.time() - t:.0f} s")
-    return out
+        return {f"{d['source']}/{d['frame']}": predict(model, d) for d in real if d["fold"] in group}
+
+    return per_fold_group(real, args, pred_cache / f"{tag}_{key}", fit)
 
 
 def scan_shape_features(d: dict) -> np.ndarray:
@@ -402,29 +411,18 @@ def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
     from delis.model.data import CLASSES
     from delis.model.shape import SHAPE_FEATURES, SHAPE_PARAMS, train_shape_model
 
-    folds = sorted({d["fold"] for d in real})
-    if args.folds:
-        folds = [f for f in folds if f in set(args.folds.split(","))]
     key = hashlib.sha1(json.dumps({"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
                                    "stage": args.stage_key}, sort_keys=True).encode()).hexdigest()[:10]
-    pdir = pred_cache / f"shape_{key}"
-    pdir.mkdir(parents=True, exist_ok=True)
-    out = {}
-    for gi, group in enumerate(fold_groups(folds, args.group_folds)):
-        f = pdir / f"group{gi}_{'+'.join(group)}.npz"
-        if f.exists():
-            with np.load(f, allow_pickle=False) as z:
-                out.update({k: z[k] for k in z.files})
-            continue
+
+    def fit(group):
         t = time.time()
         X, y = shape_training(real, set(group))
         model = train_shape_model(X, y, CLASSES, seed=args.seed)
-        probs = {f"{d['source']}/{d['frame']}": model.predict_proba(scan_shape_features(d))
-                 for d in real if d["fold"] in group}
-        np.savez(f, **probs)
-        out.update(probs)
         log(f"shape: fold {'+'.join(group)}: trained on {model.meta['trained_on']} in {time.time() - t:.0f} s")
-    return out
+        return {f"{d['source']}/{d['frame']}": model.predict_proba(scan_shape_features(d))
+                for d in real if d["fold"] in group}
+
+    return per_fold_group(real, args, pred_cache / f"shape_{key}", fit)
 
 
 #: The Misc priors the nested choice tries, and its rule: the lowest prior (the most objects named)
