@@ -11,6 +11,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 KITTI = SHARED / "kitti"
 OBJECT_ROOT = KITTI / "object" / "training"
 SEQUENCE = KITTI / "semantic" / "sequences" / "00"
+RAW_DRIVE = KITTI / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync"
 
 
 def need(path: Path) -> Path:
@@ -18,6 +19,23 @@ def need(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"real KITTI data not found at {path} (the shared/ folder beside the repo)")
     return path
+
+
+def small_drive(tmp: Path, n: int) -> Path:
+    """The real raw drive with its first ``n`` scans, as links under ``tmp`` (nothing is copied):
+    ``tmp/<date>/<drive>`` with its oxts, timestamps, tracklets and the date's calib files."""
+    need(RAW_DRIVE)
+    pytest.importorskip("pykitti")
+    drive = tmp / RAW_DRIVE.parent.name / RAW_DRIVE.name
+    for sub in ("velodyne_points/data", "oxts/data"):
+        (drive / sub).mkdir(parents=True)
+        for f in sorted((RAW_DRIVE / sub).iterdir())[:n]:
+            (drive / sub / f.name).symlink_to(f)
+    for f in ("oxts/timestamps.txt", "oxts/dataformat.txt", "velodyne_points/timestamps.txt", "tracklet_labels.xml"):
+        (drive / f).symlink_to(RAW_DRIVE / f)
+    for f in RAW_DRIVE.parent.glob("calib_*.txt"):
+        (drive.parent / f.name).symlink_to(f)
+    return drive
 
 
 @pytest.fixture

@@ -6,15 +6,12 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import CALIB_TEXT, KITTI
+from conftest import CALIB_TEXT, small_drive
 from delis.io.kitti import format_label, objects_to_velo_boxes, read_calib
-
-DRIVE = KITTI / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync"
 
 
 def delis(*args):
@@ -44,29 +41,11 @@ def test_tracklet_poses_become_kitti_objects_with_their_occlusion_and_truncation
     assert 0 < x1 < x2 < 1242 and 0 < y1 < y2 < 375 and y2 - y1 > 25
 
 
-def _small_drive(tmp_path: Path, n: int = 6) -> Path:
-    """The real drive with its first ``n`` scans: links in tmp_path (nothing is copied)."""
-    if not DRIVE.is_dir():
-        pytest.skip(f"the raw drive is not at {DRIVE} (the shared/ folder beside the repo)")
-    pytest.importorskip("pykitti")
-    date = tmp_path / DRIVE.parent.name
-    drive = date / DRIVE.name
-    for sub in ("velodyne_points/data", "oxts/data"):
-        (drive / sub).mkdir(parents=True)
-        for f in sorted((DRIVE / sub).iterdir())[:n]:
-            (drive / sub / f.name).symlink_to(f)
-    for f in ("oxts/timestamps.txt", "oxts/dataformat.txt", "velodyne_points/timestamps.txt", "tracklet_labels.xml"):
-        (drive / f).symlink_to(DRIVE / f)
-    for f in DRIVE.parent.glob("calib_*.txt"):
-        (date / f.name).symlink_to(f)
-    return drive
-
-
 def test_eval_on_a_raw_drive_scores_its_own_tracklets_perfectly(tmp_path):
     """The issue: `delis eval --gt <raw drive>` stopped at 'no ground-truth label'."""
     from delis.io.raw import RawDrive
 
-    drive = _small_drive(tmp_path, 108)   # the devkit's AP needs 40 objects or more to reach 100
+    drive = small_drive(tmp_path, 108)   # the devkit's AP needs 40 objects or more to reach 100
     ds = RawDrive(str(drive))
     pred = tmp_path / "pred"
     pred.mkdir()
@@ -89,7 +68,7 @@ def test_eval_on_a_raw_drive_scores_its_own_tracklets_perfectly(tmp_path):
 
 
 def test_run_then_eval_on_a_raw_drive(tmp_path):
-    drive = _small_drive(tmp_path, 4)
+    drive = small_drive(tmp_path, 4)
     code, _, err = delis("run", drive, "--out", tmp_path / "pred", "--no-jsonl", "--jobs", "2")
     assert code == 0, err
     code, out, err = delis("eval", "--gt", drive, "--pred", tmp_path / "pred")

@@ -9,13 +9,12 @@ import struct
 from collections import Counter
 
 import numpy as np
-import pytest
 
 from delis.errors import DelisError
 from delis.io.kitti import KittiObject, format_label, read_calib, read_label, read_velodyne
 from delis.io.npy import read_npy
 from delis.io.pcd import read_pcd
-from delis.io.ply import ply_bytes, read_ply
+from delis.io.ply import read_ply
 from delis.io.raw import read_tracklets
 from delis.io.semantic import read_point_labels, read_sequence_calib
 from delis.io.writers import read_segments

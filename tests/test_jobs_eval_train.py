@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import KITTI, OBJECT_ROOT, SEQUENCE, need
+from conftest import OBJECT_ROOT, RAW_DRIVE as DRIVE, SEQUENCE, need, small_drive
 from delis.cli import main
 
-DRIVE = KITTI / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync"
 
 
 def cli(argv, capsys):
@@ -29,22 +28,6 @@ def cli(argv, capsys):
         code = e.code
     out, err = capsys.readouterr()
     return code, out, err
-
-
-def small_drive(tmp: Path, n: int) -> Path:
-    """The real raw drive with its first ``n`` scans: links under ``tmp`` (nothing is copied)."""
-    need(DRIVE)
-    pytest.importorskip("pykitti")
-    drive = tmp / DRIVE.parent.name / DRIVE.name
-    for sub in ("velodyne_points/data", "oxts/data"):
-        (drive / sub).mkdir(parents=True)
-        for f in sorted((DRIVE / sub).iterdir())[:n]:
-            (drive / sub / f.name).symlink_to(f)
-    for f in ("oxts/timestamps.txt", "oxts/dataformat.txt", "velodyne_points/timestamps.txt", "tracklet_labels.xml"):
-        (drive / f).symlink_to(DRIVE / f)
-    for f in DRIVE.parent.glob("calib_*.txt"):
-        (drive.parent / f.name).symlink_to(f)
-    return drive
 
 
 def object_subset(tmp: Path, n: int) -> Path:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .labels_sem import OTHER_GROUND, ROAD, SIDEWALK, TERRAIN
+from .labels_sem import ROAD, SIDEWALK, TERRAIN
 
 
 @dataclass(frozen=True)
