@@ -27,6 +27,20 @@ import numpy as np
 _GROUPS = ("mlp1", "mlp2", "head", "in_tnet.mlp", "in_tnet.fc", "feat_tnet.mlp", "feat_tnet.fc")
 
 
+_CONTROLLER = None
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread (threadpoolctl; its search for the loaded
+    libraries is done once, not per call)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
 def sha256_of(path: str | os.PathLike) -> str:
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()
@@ -76,7 +90,7 @@ class NumpyPointNet:
     """Inference-only PointNet from exported arrays. ``NumpyPointNet.load(npz)``; attributes
     classes, n_points, cfg (the model settings dict), meta (the checkpoint's meta), n_context."""
 
-    def __init__(self, arrays: dict, info: dict, chunk: int = 16):
+    def __init__(self, arrays: dict, info: dict, chunk: int = 32):
         self.a = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()}
         self.info = info
         self.classes = tuple(info["classes"])
@@ -163,14 +177,12 @@ class NumpyPointNet:
     def __call__(self, points: np.ndarray, extent: np.ndarray | None = None,
                  context: np.ndarray | None = None) -> np.ndarray:
         """Logits (K, C) float32 for points (K, N, 3), extent (K, 4) and context (K, C) (None: missing)."""
-        from threadpoolctl import threadpool_limits
-
         x = np.ascontiguousarray(points, dtype=np.float32)
         e = None if extent is None else np.asarray(extent, np.float32)
         c = None if context is None else np.asarray(context, np.float32)
         if len(x) == 0:
             return np.zeros((0, len(self.classes)), np.float32)
-        with threadpool_limits(1, user_api="blas"):
+        with _one_blas_thread():
             parts = [self._chunk(x[s:s + self.chunk], None if e is None else e[s:s + self.chunk],
                                  None if c is None else c[s:s + self.chunk]) for s in range(0, len(x), self.chunk)]
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
