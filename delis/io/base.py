@@ -106,6 +106,18 @@ def header_lines(data: bytes, path: str, kind: str, end: str, max_lines: int = 1
     raise InputError(f"{kind} header has no {end.removeprefix('its ')} in its first {max_lines} lines", path)
 
 
+def read_text(path: str, error: type[InputError], what: str) -> str:
+    """A whole text file. One that cannot be opened, or whose bytes are not text, is ``error``
+    (an :class:`InputError` subclass: CalibError, LabelError) naming it and the first bad byte."""
+    try:
+        with open(path) as f:
+            return f.read()
+    except OSError as e:
+        raise error(f"cannot read {what}: {e.strerror}", path) from None
+    except UnicodeDecodeError as e:
+        raise error(f"not a text file (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+
+
 def read_bytes(path: str, what: str = "scan") -> bytes:
     """A whole file's bytes; a file that cannot be opened is an :class:`InputError` naming it."""
     try:

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..calib import KITTI_IMAGE_SIZE, Calib  # noqa: F401  (re-exported: delis.io.kitti.Calib)
 from ..errors import CalibError, InputError, LabelError
+from .base import read_text
 
 #: Classes a KITTI label file may hold.
 KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc", "DontCare")
@@ -72,13 +73,7 @@ def drop_non_finite(points: np.ndarray, path: str | None = None) -> tuple[np.nda
 def read_calib(path: str | os.PathLike) -> Calib:
     """Read a KITTI object calib file (``P2``, ``R0_rect``, ``Tr_velo_to_cam``)."""
     path = os.fspath(path)
-    try:
-        with open(path) as f:
-            lines = f.read().splitlines()
-    except OSError as e:
-        raise CalibError(f"cannot read calib: {e.strerror}", path) from None
-    except UnicodeDecodeError as e:
-        raise CalibError(f"not a text file (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    lines = read_text(path, CalibError, "calib").splitlines()
     values: dict[str, np.ndarray] = {}
     for n, line in enumerate(lines, 1):
         if not line.strip():
@@ -150,13 +145,7 @@ def read_label(path: str | os.PathLike) -> list[KittiObject]:
     neither an object to find nor a DontCare region.
     """
     path = os.fspath(path)
-    try:
-        with open(path) as f:
-            text = f.read()
-    except OSError as e:
-        raise LabelError(f"cannot read label: {e.strerror}", path) from None
-    except UnicodeDecodeError as e:
-        raise LabelError(f"not a text file (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    text = read_text(path, LabelError, "label")
     objs = []
     for n, line in enumerate(text.splitlines(), 1):
         if line.strip():

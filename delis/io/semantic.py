@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibError, InputError
-from .base import Calib, Dataset, Scan
+from .base import Calib, Dataset, Scan, read_text
 from .kitti import read_velodyne
 
 #: SemanticKITTI classes that count as ground (road, parking, sidewalk, other-ground, terrain,
@@ -56,13 +56,7 @@ def is_sequence(p: Path) -> bool:
 def read_sequence_calib(path: str) -> Calib:
     """Odometry ``calib.txt``: P0..P3 and ``Tr`` (Velodyne -> cam0); the cameras are rectified (R0 = I)."""
     vals = {}
-    try:
-        with open(path) as f:
-            lines = f.read().splitlines()
-    except OSError as e:
-        raise CalibError(f"cannot read calib: {e.strerror}", path) from None
-    except UnicodeDecodeError as e:
-        raise CalibError(f"not a text file (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    lines = read_text(path, CalibError, "calib").splitlines()
     for n, line in enumerate(lines, 1):
         if not line.strip():
             continue
