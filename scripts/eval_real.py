@@ -433,21 +433,10 @@ PRIOR_GRID = tuple(float(b) for b in np.round(np.arange(-2.0, 1.01, 0.25), 2))
 FA_BUDGET = {"camera": 0.4, "360": 1.6}
 
 
-def with_prior(p: np.ndarray, bias: float) -> np.ndarray:
-    """Probabilities with ``bias`` added to the Misc logit (exact on the softmax)."""
-    from delis.model.data import CLASSES
-
-    q = np.array(p, dtype=np.float64)
-    if len(q):
-        q[:, CLASSES.index("Misc")] *= np.exp(bias)
-        q /= q.sum(1, keepdims=True)
-    return q
-
-
 def choose_prior(real, probs: dict, args, folds: set[str]) -> float:
     """The prior of :data:`PRIOR_GRID` that the rule (:data:`FA_BUDGET`) picks on these folds' scans."""
-    sub = {k: p for k, p in probs.items() if any(d["fold"] in folds and f"{d['source']}/{d['frame']}" == k
-                                                    for d in real)}
+    keys = {f"{d['source']}/{d['frame']}" for d in real if d["fold"] in folds}
+    sub = {k: p for k, p in probs.items() if k in keys}
     for b in PRIOR_GRID:
         rep = evaluate(real, sub, args, b, ap=False)
         ok = True
@@ -465,11 +454,14 @@ def nested_prior(real, probs: dict, args) -> tuple[dict, dict[str, float], float
     each fold's prior is chosen by :func:`choose_prior` on the other folds' scans only."""
     folds = sorted({d["fold"] for d in real if f"{d['source']}/{d['frame']}" in probs})
     chosen = {f: choose_prior(real, probs, args, set(folds) - {f}) for f in folds}
+    from delis.model.classify import with_misc_prior
+    from delis.model.data import CLASSES
+
     out = {}
     for d in real:
         k = f"{d['source']}/{d['frame']}"
         if k in probs:
-            out[k] = with_prior(probs[k], chosen[d["fold"]])
+            out[k] = with_misc_prior(probs[k], CLASSES, chosen[d["fold"]])
     return out, chosen, choose_prior(real, probs, args, set(folds))
 
 

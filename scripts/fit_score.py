@@ -88,10 +88,10 @@ def records_probs(frames, path, combined: bool = False):
 
 
 def with_bias(probs: np.ndarray, classes, bias: float) -> np.ndarray:
-    """Class probabilities after adding ``bias`` to the Misc logit (exact on the softmax)."""
-    p = np.array(probs, dtype=np.float64)
-    p[:, list(classes).index("Misc")] *= np.exp(bias)
-    return p / p.sum(1, keepdims=True)
+    """Class probabilities after adding ``bias`` to the Misc logit (delis.model.classify.with_misc_prior)."""
+    from delis.model.classify import with_misc_prior
+
+    return with_misc_prior(probs, classes, bias)
 
 
 def frame_records(fr, probs, class_names, priors):

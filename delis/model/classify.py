@@ -17,6 +17,16 @@ from .checkpoint import BUNDLED_MODEL
 from .data import CLASSES, inputs_from_raw
 
 
+def with_misc_prior(probs: np.ndarray, classes, bias: float) -> np.ndarray:
+    """(K, C) float64 class probabilities after adding ``bias`` to the Misc logit: the softmax's
+    exact effect, the Misc probability times exp(bias), renormalised."""
+    p = np.array(probs, dtype=np.float64)
+    if len(p):
+        p[:, list(classes).index("Misc")] *= np.exp(bias)
+        p /= p.sum(1, keepdims=True)
+    return p
+
+
 class Classifier:
     """A loaded model. ``Classifier(path=None, threads=None)``; path None = the bundled model.
 
@@ -180,12 +190,10 @@ class Classifier:
         fitted = segments.fitted_boxes if segments.fitted_boxes is not None else segments.boxes
         X = shape_features(fitted, segments.n_points, ctx, segments.centroids, raw)
         sp = self.shape.predict_proba(X)[:, [self.shape.classes.index(c) for c in self.classes]]
-        lg = np.log(combine(pn.astype(np.float64), sp))
-        if self.misc_bias and self._misc is not None:
-            lg[:, self._misc] += self.misc_bias
-        lg -= lg.max(1, keepdims=True)
-        p = np.exp(lg)
-        return (p / p.sum(1, keepdims=True)).astype(np.float32)
+        p = combine(pn.astype(np.float64), sp)
+        if self._misc is not None:
+            p = with_misc_prior(p, self.classes, self.misc_bias)
+        return p.astype(np.float32)
 
     def predict_clusters(self, points_list, seed: int = 0, n_draws: int = 1,
                          context: np.ndarray | None = None, misc_bias: float | None = None) -> np.ndarray:
