@@ -70,25 +70,6 @@ class RunTask(ClassifyTask):
         return self.det.detect(scan)
 
 
-def bundled_export_ok() -> bool:
-    """Whether the bundled model's numpy export is there and made from the bundled checkpoint."""
-    from ..model.checkpoint import BUNDLED_MODEL
-    from ..model.numpy_net import sha256_of
-
-    npz = BUNDLED_MODEL.with_suffix(".npz")
-    if not npz.exists():
-        return False
-    import json
-
-    import numpy as np
-
-    try:
-        with np.load(npz, allow_pickle=False) as z:
-            return json.loads(str(z["meta"])).get("source_sha256") == sha256_of(BUNDLED_MODEL)
-    except (OSError, ValueError, KeyError):
-        return False
-
-
 def check_model_path(model_path) -> None:
     """A missing --model file is found before any work starts."""
     from ..errors import ModelError
@@ -162,6 +143,8 @@ def command(inputs, out, model_path, jsonl, frame, threads, complete_boxes, shap
     items = scan_items(inputs, frame)
     batch = Batch(overwrite, skip_existing, keep_going, jobs, executor, ray_address)
     outputs = scan_outputs(out)
+    from ..model.numpy_net import bundled_export_ok
+
     if local_workers(jobs, executor) and not (det.model is None and bundled_export_ok()):
         # a checkpoint that needs torch: local workers segment (the bulk of the work); this process
         # classifies (about 12 ms a scan) and writes. Its import of torch and the model load overlap

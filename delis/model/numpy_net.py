@@ -46,6 +46,25 @@ def sha256_of(path: str | os.PathLike) -> str:
         return hashlib.sha256(f.read()).hexdigest()
 
 
+def made_from(info: dict, checkpoint_path: str | os.PathLike) -> bool:
+    """Whether an export's meta ``info`` records the SHA-256 of the checkpoint's bytes."""
+    return info.get("source_sha256") == sha256_of(checkpoint_path)
+
+
+def bundled_export_ok() -> bool:
+    """Whether the bundled checkpoint's export is there and made from it (its meta alone is read)."""
+    from .checkpoint import BUNDLED_MODEL
+
+    npz = BUNDLED_MODEL.with_suffix(".npz")
+    if not npz.exists():
+        return False
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            return made_from(json.loads(str(z["meta"])), BUNDLED_MODEL)
+    except (OSError, ValueError, KeyError):
+        return False
+
+
 def export_arrays(fast) -> dict[str, np.ndarray]:
     """The float32 arrays of a :class:`delis.model.fast.FastPointNet`."""
     out: dict[str, np.ndarray] = {}
@@ -111,7 +130,7 @@ class NumpyPointNet:
         with np.load(path, allow_pickle=False) as z:
             info = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in z.files if k != "meta"}
-        if checkpoint_path is not None and info.get("source_sha256") != sha256_of(checkpoint_path):
+        if checkpoint_path is not None and not made_from(info, checkpoint_path):
             return None
         return cls(arrays, info)
 
