@@ -566,6 +566,17 @@ static void fit_sorted(const double *p, const int64_t *starts, Py_ssize_t k, dou
     }
 }
 
+/* A stable counting sort by group: slot (n,) gets each item's place (-1 for an item outside
+ * 0..k-1), and start (k + 2,) the groups' ranges: group c's items take slots start[c] to
+ * start[c + 1] - 1. */
+static void group_slots(const int64_t *g, Py_ssize_t n, Py_ssize_t k, int64_t *start, int64_t *slot) {
+    for (Py_ssize_t c = 0; c < k + 2; c++) start[c] = 0;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (g[i] >= 0 && g[i] < k) start[g[i] + 2]++;
+    for (Py_ssize_t c = 0; c < k; c++) start[c + 2] += start[c + 1];
+    for (Py_ssize_t i = 0; i < n; i++) slot[i] = (g[i] >= 0 && g[i] < k) ? start[g[i] + 1]++ : -1;
+}
+
 typedef struct { double x, y, z; int64_t i; } pt_t;
 
 static int cmp_xy(const void *a, const void *b) {
@@ -596,23 +607,21 @@ static PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "fit_boxes: array sizes do not agree");
             goto fail;
         }
-        int64_t *starts = (int64_t *)calloc((size_t)k + 2, sizeof(int64_t));
+        int64_t *starts = (int64_t *)malloc(sizeof(int64_t) * ((size_t)k + 2));
+        int64_t *slot = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
         pt_t *sp = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n > 0 ? n : 1));
         double *sorted = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
         double *hull = (double *)malloc(sizeof(double) * 2 * (size_t)(2 * n + 2));
-        if (!starts || !sp || !sorted || !hull) {
-            free(starts); free(sp); free(sorted); free(hull);
+        if (!starts || !slot || !sp || !sorted || !hull) {
+            free(starts); free(slot); free(sp); free(sorted); free(hull);
             PyErr_NoMemory();
             goto fail;
         }
         Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t i = 0; i < n; i++)
-            if (lab[i] >= 0 && lab[i] < k) starts[lab[i] + 2]++;
-        for (Py_ssize_t c = 0; c < k; c++) starts[c + 2] += starts[c + 1];
-        for (Py_ssize_t i = 0; i < n; i++) { /* starts[c + 1] is the next free slot of cluster c */
-            int64_t c = lab[i];
-            if (c < 0 || c >= k) continue;
-            pt_t *t = sp + starts[c + 1]++;
+        group_slots(lab, n, k, starts, slot);
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (slot[i] < 0) continue;
+            pt_t *t = sp + slot[i];
             t->x = p[3 * i]; t->y = p[3 * i + 1]; t->z = p[3 * i + 2]; t->i = i;
         }
         for (Py_ssize_t c = 0; c < k; c++) qsort(sp + starts[c], (size_t)(starts[c + 1] - starts[c]), sizeof(pt_t), cmp_xy);
@@ -621,7 +630,7 @@ static PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
         }
         fit_sorted(sorted, starts, k, out, hull);
         Py_END_ALLOW_THREADS
-        free(starts); free(sp); free(sorted); free(hull);
+        free(starts); free(slot); free(sp); free(sorted); free(hull);
     }
     release(&bp); release(&bl); release(&bo);
     Py_RETURN_NONE;
@@ -734,20 +743,20 @@ static PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
                 PyErr_SetString(PyExc_ValueError, "lexsort_groups: a group outside 0..k-1 or a NaN key");
                 goto fail;
             }
-        int64_t *start = (int64_t *)calloc((size_t)k + 2, sizeof(int64_t));
+        int64_t *start = (int64_t *)malloc(sizeof(int64_t) * ((size_t)k + 2));
+        int64_t *slot = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
         rkey_t *t = (rkey_t *)malloc(sizeof(rkey_t) * (size_t)(n > 0 ? n : 1));
-        if (!start || !t) { free(start); free(t); PyErr_NoMemory(); goto fail; }
+        if (!start || !slot || !t) { free(start); free(slot); free(t); PyErr_NoMemory(); goto fail; }
         Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t i = 0; i < n; i++) start[g[i] + 2]++;
-        for (Py_ssize_t c = 0; c < k; c++) start[c + 2] += start[c + 1];
+        group_slots(g, n, k, start, slot); /* every group is in range: checked above */
         for (Py_ssize_t i = 0; i < n; i++) {
-            rkey_t *e = t + start[g[i] + 1]++;
+            rkey_t *e = t + slot[i];
             e->r = key[i]; e->i = i;
         }
         for (Py_ssize_t c = 0; c < k; c++) qsort(t + start[c], (size_t)(start[c + 1] - start[c]), sizeof(rkey_t), cmp_key);
         for (Py_ssize_t i = 0; i < n; i++) order[i] = t[i].i;
         Py_END_ALLOW_THREADS
-        free(start); free(t);
+        free(start); free(slot); free(t);
     }
     release(&bg); release(&bk); release(&bo);
     Py_RETURN_NONE;
