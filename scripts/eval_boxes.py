@@ -200,20 +200,19 @@ def main():
         t = box_table(pb, gb, c)
         report["right_class"][m] = t
         print(format_box_table(t, f"**{m}**") + "\n")
+    def misses(frs):
+        recs = []
+        for fr in frs:
+            recs += miss_stages(fr["gt_types"], fr["gt_boxes"], fr["gt_clusters"], fr["pred"]["classes"],
+                                fr["pred"]["boxes"]["lshape"])
+        return miss_table(recs)
+
     print("## Where the misses come from (bundled model, L-shape boxes, unseen drives; objects >= 10 points)\n")
-    recs = []
-    for fr in unseen:
-        recs += miss_stages(fr["gt_types"], fr["gt_boxes"], fr["gt_clusters"], fr["pred"]["classes"],
-                            fr["pred"]["boxes"]["lshape"])
-    report["misses"] = miss_table(recs)
+    report["misses"] = misses(unseen)
     print(format_miss_table(report["misses"]))
     if oof_frames is not None:
         print("\n## Where the misses come from (out-of-fold classifiers, L-shape boxes, every drive)\n")
-        recs = []
-        for fr in oof_frames:
-            recs += miss_stages(fr["gt_types"], fr["gt_boxes"], fr["gt_clusters"], fr["pred"]["classes"],
-                                fr["pred"]["boxes"]["lshape"])
-        report["misses_oof"] = miss_table(recs)
+        report["misses_oof"] = misses(oof_frames)
         print(format_miss_table(report["misses_oof"]))
     if a.json:
         from delis.io.writers import atomic_write
