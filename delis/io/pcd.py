@@ -158,15 +158,21 @@ def _n_points(header: dict, path: str) -> int:
     return wh
 
 
-def _ascii(body: bytes, n: int, counts: list[int], path: str) -> np.ndarray:
-    """(n, sum(counts)) float64 of an ASCII body, one point a line."""
-    per = sum(counts)
+def ascii_lines(body: bytes, kind: str, path: str) -> list[str]:
+    """The non-blank lines of an ASCII data section (PCD, PLY); a byte that is not text is an
+    :class:`InputError` naming its offset after the header."""
     try:
         text = body.decode("ascii")
     except UnicodeDecodeError as e:
-        raise InputError(f"PCD ASCII data holds a byte that is not text (offset {e.start} after the header)",
+        raise InputError(f"{kind} ASCII data holds a byte that is not text (offset {e.start} after the header)",
                          path) from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    return [ln for ln in text.splitlines() if ln.strip()]
+
+
+def _ascii(body: bytes, n: int, counts: list[int], path: str) -> np.ndarray:
+    """(n, sum(counts)) float64 of an ASCII body, one point a line."""
+    per = sum(counts)
+    lines = ascii_lines(body, "PCD", path)
     if len(lines) < n:
         raise InputError(f"PCD ASCII data is truncated: {len(lines)} lines for {n} points", path)
     return parse_text_rows(lines[:n], per, "PCD ASCII point", path)

@@ -106,14 +106,9 @@ def _header(data: bytes, path: str):
 
 
 def _ascii_vertices(body: bytes, elements, vi: int, path: str) -> dict[str, np.ndarray]:
-    from .pcd import parse_text_rows
+    from .pcd import ascii_lines, parse_text_rows
 
-    try:
-        text = body.decode("ascii")
-    except UnicodeDecodeError as e:
-        raise InputError(f"PLY ASCII data holds a byte that is not text (offset {e.start} after the header)",
-                         path) from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    lines = ascii_lines(body, "PLY", path)
     skip = sum(e[1] for e in elements[:vi])  # one line per element instance
     name, n, props = elements[vi]
     if len(lines) < skip + n:
