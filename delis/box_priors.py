@@ -15,7 +15,11 @@ Per class the table holds (see :func:`delis.boxes.place_boxes` for how each is u
   with the most (drive-weighted) labels;
 - ``partial``, ``length_axis``, ``one_face_max``, ``ray_offset``, ``bottom``, ``seen_min``: chosen on the matched clusters
   from a small grid (:data:`GRID`), for the largest share of boxes over KITTI's IoU threshold
-  (Car 0.7, Pedestrian and Cyclist 0.5; BEV and 3D counted alike), mean IoU breaking ties.
+  (Car 0.7, Pedestrian and Cyclist 0.5; BEV and 3D counted alike), mean IoU breaking ties;
+- ``vertical`` with ``ground_offset`` and ``top_offset``: then, on the same criterion, the rule
+  for the box's bottom and top (:data:`delis.boxes.VERTICAL`): from the points alone, or standing
+  on the local ground under the cluster. The offsets are drive-weighted medians: of the labelled
+  bottom's height over that ground, and of the labelled top's over the highest point.
 """
 
 from __future__ import annotations
@@ -111,11 +115,14 @@ def fit_priors(records, sources: dict | None = None) -> dict:
     """A priors table from per-object records.
 
     records: dicts with ``type``, ``drive``, ``gt_box`` (7,) Velodyne, and for objects whose
-    cluster was found ``raw_points`` (P, 3) and ``theta`` (the L-shape heading of those points).
+    cluster was found ``raw_points`` (P, 3), ``theta`` (the L-shape heading of those points) and
+    optionally ``zlim`` (the lowest and highest of all the cluster's points; default: of
+    raw_points) and ``ground`` (the local ground height under it, :func:`delis.boxes.cluster_ground`;
+    NaN or absent: unknown, and the ground rules are not tried without it).
     sources: provenance to store in the table. Classes without records are left out.
     """
-    from .boxes import place_boxes
-    
+    from .boxes import VERTICAL, place_boxes
+
     out = {"classes": {}, "provenance": dict(sources or {})}
     for cls in IOU_THRESHOLD:
         rec = [r for r in records if r["type"] == cls]
@@ -134,19 +141,36 @@ def fit_priors(records, sources: dict | None = None) -> dict:
             pts = np.stack([r["raw_points"] for r in found])
             theta = np.array([r["theta"] for r in found])
             gtf = np.stack([r["gt_box"] for r in found])
-            bottoms = pts[..., 2].min(1) - (gtf[:, 2] - gtf[:, 5] / 2)
-            pr["bottom_median"] = round(_wmedian(bottoms, wf), 3)
-            best = None
+            zl = np.stack([r["zlim"] if r.get("zlim") is not None else
+                           (r["raw_points"][:, 2].min(), r["raw_points"][:, 2].max()) for r in found])
+            ground = np.array([np.nan if r.get("ground") is None else r["ground"] for r in found], np.float64)
+            gt_bottom, gt_top = gtf[:, 2] - gtf[:, 5] / 2, gtf[:, 2] + gtf[:, 5] / 2
+            pr["bottom_median"] = round(_wmedian(zl[:, 0] - gt_bottom, wf), 3)
             thr = IOU_THRESHOLD[cls]
-            for partial, (axis, one_face), off, bottom, seen in itertools.product(*GRID[cls].values()):
-                trial = dict(pr, partial=partial, length_axis=axis, one_face_max=one_face, ray_offset=off,
-                             bottom=bottom, seen_min=seen)
-                boxes = place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}})
+
+            def score(trial):
+                boxes = place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}}, ground, zl)
                 i3, ib = _ious(boxes, gtf)
                 hit = 0.5 * ((i3 >= thr).astype(float) + (ib >= thr))
-                key = (float((wf * hit).sum() / wf.sum()), float((wf * (i3 + ib) / 2).sum() / wf.sum()))
+                return float((wf * hit).sum() / wf.sum()), float((wf * (i3 + ib) / 2).sum() / wf.sum())
+
+            best = None
+            for partial, (axis, one_face), off, bottom, seen in itertools.product(*GRID[cls].values()):
+                trial = dict(pr, partial=partial, length_axis=axis, one_face_max=one_face, ray_offset=off,
+                             bottom=bottom, seen_min=seen, vertical="points")
+                key = score(trial)
                 if best is None or key > best[0]:
                     best = (key, trial)
+            known = np.isfinite(ground)
+            if known.any():
+                wk = wf[known]
+                offsets = {"ground_offset": round(_wmedian(gt_bottom[known] - ground[known], wk), 3),
+                           "top_offset": round(_wmedian(gt_top[known] - zl[known, 1], wk), 3)}
+                for rule in VERTICAL[1:]:
+                    trial = dict(best[1], vertical=rule, **offsets)
+                    key = score(trial)
+                    if key > best[0]:
+                        best = (key, trial)
             pr = best[1]
             pr["train_hit_rate"], pr["train_mean_iou"] = round(best[0][0], 3), round(best[0][1], 3)
             pr["n_matched"] = len(found)

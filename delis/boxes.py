@@ -140,7 +140,30 @@ def _boxes_from_rect(rect, theta, zmin, zmax):
                             rect[:, 3] - rect[:, 2], zmax - zmin, theta])
 
 
-def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | None = None) -> np.ndarray:
+def cluster_ground(context: np.ndarray | None, fitted: np.ndarray, max_drop: float = 1.0) -> np.ndarray:
+    """The local ground height under each cluster, (K,) metres, NaN where it is not known.
+
+    context: (K, N_CONTEXT) the clusters' scan context (:func:`delis.context.context_features`),
+    None for clusters without a scan; fitted: (K, 7) the boxes fitted to all of each cluster's
+    points (their bottom is its lowest point). The context's ``bottom_above_ground`` is the lowest
+    point's height over the mean height of the ground points around the cluster; a cluster
+    without context, or whose lowest point lies below that ground or over ``max_drop`` above it
+    (a wall behind a slope, a sign over a bridge), gets NaN: its box keeps the points' rule.
+    """
+    fitted = np.asarray(fitted, dtype=np.float64).reshape(-1, 7)
+    out = np.full(len(fitted), np.nan)
+    if context is None or not len(fitted):
+        return out
+    ctx = np.asarray(context, dtype=np.float64).reshape(len(fitted), -1)
+    above = ctx[:, 2]
+    ok = (ctx[:, 0] > 0.5) & (above >= -0.05) & (above <= max_drop)
+    zmin = fitted[:, 2] - fitted[:, 5] / 2
+    out[ok] = zmin[ok] - above[ok]
+    return out
+
+
+def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | None = None,
+                ground: np.ndarray | None = None, zlim: np.ndarray | None = None) -> np.ndarray:
     """Boxes (K, 7) for named clusters: the class's box placed on the rectangle at heading theta.
 
     points: (K, P, 3) metres; theta: (K,) any heading (only its value mod pi/2 matters);
@@ -159,7 +182,15 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     heading points along +x unless the box centre's lateral position lies in one of the
     ``flip_bands``, where the labels mostly point against the ego car); ``ray_offset`` (None, or
     the box is centred on the visible points' centre pushed this far along the viewing ray: for
-    classes whose box is wider than the body that is seen).
+    classes whose box is wider than the body that is seen); ``vertical`` (how the box's bottom
+    and top are found: ``"points"``, the default, from the points alone, as ``bottom`` above says;
+    ``"ground_top"``: the bottom ``ground_offset`` above the local ground and the top
+    ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
+    above it). The ground rules need ``ground``; clusters whose ground is NaN keep ``"points"``.
+
+    ground: (K,) the local ground height under each cluster (:func:`cluster_ground`), NaN where
+    unknown; None: unknown for all. zlim: (K, 2) the lowest and highest of all each cluster's
+    points (the resampled ``points`` may miss them); None: from ``points``.
     """
     from .box_priors import load_priors
 
@@ -168,17 +199,46 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     K = len(p)
     theta = np.asarray(theta, dtype=np.float64) % (np.pi / 2)
     zmin, zmax = (p[..., 2].min(1), p[..., 2].max(1)) if K else (np.zeros(0), np.zeros(0))
+    if zlim is not None:
+        zl = np.asarray(zlim, dtype=np.float64).reshape(K, 2)
+        zmin, zmax = zl[:, 0], zl[:, 1]
+    g = np.full(K, np.nan) if ground is None else np.asarray(ground, dtype=np.float64).reshape(K)
     rect = rectangles(p, theta) if K else np.zeros((0, 4))
     out = _boxes_from_rect(rect, theta, zmin, zmax) if K else np.zeros((0, 7))
     classes = np.array([str(c) for c in classes])
     for cls, pr in table["classes"].items():
         m = classes == cls
         if m.any():
-            out[m] = _place(rect[m], theta[m], zmin[m], zmax[m], p[m, :, :2].mean(1), pr)
+            out[m] = _place(rect[m], theta[m], zmin[m], zmax[m], p[m, :, :2].mean(1), pr, g[m])
     return out
 
 
-def _place(rect, theta, zmin, zmax, centre_pts, pr) -> np.ndarray:
+#: the rules of a prior's ``vertical`` (see :func:`place_boxes`)
+VERTICAL = ("points", "ground_top", "ground_size")
+
+
+def _vertical(zmin, zmax, ground, pr):
+    """Bottom and height of the boxes of one class (see ``vertical`` in :func:`place_boxes`)."""
+    H, share = pr["size"][2], pr["partial"]
+    bottom = zmin - pr.get("bottom", 0.0)
+    h = zmax - bottom
+    short = h < share * H
+    bottom = np.where(short, zmax - H, bottom)
+    h = np.where(short, H, h)
+    rule = pr.get("vertical", "points")
+    if rule == "points":
+        return bottom, h
+    if rule not in VERTICAL:
+        raise ValueError(f"box priors: vertical must be one of {VERTICAL}, not {rule!r}")
+    ok = np.isfinite(ground)
+    gb = np.where(ok, ground, 0.0) + pr.get("ground_offset", 0.0)
+    top = zmax + pr.get("top_offset", 0.0) if rule == "ground_top" else gb + H
+    # never a box thinner than 10 cm, whatever a wrong ground says
+    gh = np.maximum(top - gb, 0.1)
+    return np.where(ok, gb, bottom), np.where(ok, gh, h)
+
+
+def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
     """:func:`place_boxes` for clusters of one class (all arrays over those K clusters)."""
     K = len(rect)
     L, W, H = pr["size"]
@@ -226,11 +286,7 @@ def _place(rect, theta, zmin, zmax, centre_pts, pr) -> np.ndarray:
         dims = np.where((i_len == 0)[:, None], d, d[:, ::-1])
         head = axes[np.arange(K), i_len]
         yaw = _orient(np.arctan2(head[:, 1], head[:, 0]), centre, pr)
-    bottom = zmin - pr.get("bottom", 0.0)
-    h = zmax - bottom
-    short = h < share * H
-    bottom = np.where(short, zmax - H, bottom)
-    h = np.where(short, H, h)
+    bottom, h = _vertical(zmin, zmax, ground, pr)
     return np.column_stack([centre, bottom + h / 2, dims, h, yaw])
 
 
@@ -247,12 +303,16 @@ def _orient(yaw: np.ndarray, centre: np.ndarray, pr: dict) -> np.ndarray:
     return (np.where(flip, yaw + np.pi, yaw) + np.pi) % (2 * np.pi) - np.pi
 
 
-def fit_named_boxes(raw_points: np.ndarray, fitted: np.ndarray, classes, cfg: BoxConfig = BoxConfig()) -> np.ndarray:
+def fit_named_boxes(raw_points: np.ndarray, fitted: np.ndarray, classes, cfg: BoxConfig = BoxConfig(),
+                    ground: np.ndarray | None = None) -> np.ndarray:
     """The boxes (K, 7) of named clusters as ``cfg`` asks: see :class:`BoxConfig`.
 
     raw_points: (K, P, 3) resampled cluster points in metres; fitted: (K, 7) the minimum-area
     boxes of :func:`delis.geometry.fit_boxes` (kept for clusters of a class without priors, and
-    for all with ``method="fitted"``); classes: K names.
+    for all with ``method="fitted"``; their z extent is that of all the cluster's points);
+    classes: K names; ground: (K,) the local ground height under each cluster, NaN where unknown
+    (:func:`cluster_ground`), which the priors' ground rules stand the boxes on (None: unknown
+    for all, the points' rule).
     """
     from .box_priors import load_priors
 
@@ -272,5 +332,8 @@ def fit_named_boxes(raw_points: np.ndarray, fitted: np.ndarray, classes, cfg: Bo
         theta = lshape_headings(pts, cfg.criterion, cfg.angle_step_deg, cfg.d0)
     else:
         theta = fitted[sel, 6]
-    out[sel] = place_boxes(pts, theta, [c for c, s in zip(classes, sel) if s], table)
+    ground = np.full(len(fitted), np.nan) if ground is None else np.asarray(ground, np.float64).reshape(-1)
+    ground = ground[sel]
+    zlim = np.column_stack([fitted[sel, 2] - fitted[sel, 5] / 2, fitted[sel, 2] + fitted[sel, 5] / 2])
+    out[sel] = place_boxes(pts, theta, [c for c, s in zip(classes, sel) if s], table, ground, zlim)
     return out

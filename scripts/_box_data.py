@@ -57,9 +57,11 @@ def gather(sources=SOURCES, raw_step: int = 1, min_points: int = 10, cfg=None, k
     occluded (KITTI occlusion, -1 for tracklets), status (segmentation match: found/over/under/
     missed/sparse), cluster (index or -1), seg_iou, and for found objects ``points`` (the
     cluster's points, (n, 3) float64), ``raw_points`` (128, 3) and ``fitted`` (7,) as the
-    pipeline made them. ``frames`` lists (source, frame, drive, n_clusters) and, with
+    pipeline made them, ``zlim`` (its points' lowest and highest z) and ``ground`` (the local
+    ground height under it, :func:`delis.boxes.cluster_ground`, NaN where unknown). ``frames`` lists (source, frame, drive, n_clusters) and, with
     keep_segments, the Segments and ground truth of each frame.
     """
+    from delis.boxes import cluster_ground
     from delis.evaluate.segmentation import SegEvalConfig, match_objects, object_point_sets
     from delis.io.readers import open_input
     from delis.pipeline import PipelineConfig, segment_scan
@@ -78,6 +80,7 @@ def gather(sources=SOURCES, raw_step: int = 1, min_points: int = 10, cfg=None, k
                 continue
             drive = drive_of(ds, i, tables)
             segs = segment_scan(scan, cfg)
+            ground = cluster_ground(segs.context, segs.boxes)
             objs = object_point_sets(scan)
             recs = match_objects(segs.labels, objs, SegEvalConfig(min_gt_points=min_points))
             occl = ([o.occluded for o in scan.objects if o.type != "DontCare"] if scan.objects is not None
@@ -105,6 +108,8 @@ def gather(sources=SOURCES, raw_step: int = 1, min_points: int = 10, cfg=None, k
                     o["points"] = np.asarray(scan.points[segs.labels == k, :3], np.float64)
                     o["raw_points"] = np.asarray(segs.raw_points[k], np.float64)
                     o["fitted"] = np.asarray(segs.boxes[k], np.float64)
+                    o["zlim"] = (float(o["points"][:, 2].min()), float(o["points"][:, 2].max()))
+                    o["ground"] = float(ground[k])
                 objects.append(o)
     return objects, frames
 
@@ -120,7 +125,7 @@ def cached_gather(path: str | None = None, **kw):
 
     segs = "_segs" if kw.get("keep_segments") else ""
     path = path or os.path.join("/tmp", f"delis_box_gather_{os.getuid()}_{kw.get('raw_step', 1)}{segs}"
-                                        f"_{stage_key(PipelineConfig())}.pkl")
+                                        f"_{stage_key(PipelineConfig())}_v2.pkl")
     if os.path.exists(path):
         with open(path, "rb") as f:
             return pickle.load(f)

@@ -62,7 +62,8 @@ def oracle(objects, priors):
         cls = [o["type"] for o in sel]
         out["min-area"].append(fitted)
         out["v0 completion"].append(complete_boxes(fitted, cls))
-        out["lshape"].append(fit_named_boxes(raw, fitted, cls, BoxConfig(priors=priors[d])))
+        ground = np.array([o["ground"] for o in sel])
+        out["lshape"].append(fit_named_boxes(raw, fitted, cls, BoxConfig(priors=priors[d]), ground))
     order = [o for d in sorted({o["drive"] for o in found}) for o in found if o["drive"] == d]
     gt = np.stack([o["gt_box"] for o in order])
     return {k: np.concatenate(v) for k, v in out.items()}, gt, [o["type"] for o in order]
@@ -72,7 +73,7 @@ def detections(frames, priors, misc_bias=None, given=None, shape=True):
     """Per frame: class names, class probabilities, v0 and L-shape boxes (bundled classifier, as
     `delis run` classifies: with the shape model unless ``shape`` is False; or given =
     (probabilities per frame with misc prior 0, class names), e.g. out-of-fold ones)."""
-    from delis.boxes import BoxConfig, fit_named_boxes
+    from delis.boxes import BoxConfig, cluster_ground, fit_named_boxes
     from delis.geometry import complete_boxes
     from delis.model.classify import Classifier
 
@@ -93,7 +94,8 @@ def detections(frames, priors, misc_bias=None, given=None, shape=True):
                       "score": probs.max(1) if len(probs) else np.zeros(0),
                       "boxes": {"v0 completion": complete_boxes(fitted, names),
                                 "lshape": fit_named_boxes(segs.raw_points, fitted, names,
-                                                          BoxConfig(priors=priors[fr["drive"]]))}}
+                                                          BoxConfig(priors=priors[fr["drive"]]),
+                                                          cluster_ground(segs.context, fitted))}}
     return frames
 
 

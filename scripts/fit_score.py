@@ -96,7 +96,7 @@ def with_bias(probs: np.ndarray, classes, bias: float) -> np.ndarray:
 
 def frame_records(fr, probs, class_names, priors):
     """Per cluster of one frame: class, p, features, right, matched, in_image; and the boxes."""
-    from delis.boxes import BoxConfig, fit_named_boxes
+    from delis.boxes import BoxConfig, cluster_ground, fit_named_boxes
     from delis.evaluate.boxes import pair_figures
     from delis.score import score_features
 
@@ -105,7 +105,8 @@ def frame_records(fr, probs, class_names, priors):
     ids = probs.argmax(1) if K else np.zeros(0, int)
     names = [class_names[i] for i in ids]
     fitted = np.asarray(segs.boxes, np.float64).reshape(-1, 7)
-    boxes = fit_named_boxes(segs.raw_points, fitted, names, BoxConfig(priors=priors))
+    boxes = fit_named_boxes(segs.raw_points, fitted, names, BoxConfig(priors=priors),
+                            cluster_ground(segs.context, fitted))
     p = probs[np.arange(K), ids] if K else np.zeros(0)
     feats = score_features(p, names, segs.n_points, segs.raw_points, fitted, boxes, priors)
     obj_of = {}

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from delis.boxes import BoxConfig, fit_named_boxes, lshape_boxes, lshape_headings, place_boxes
+from delis.boxes import BoxConfig, cluster_ground, fit_named_boxes, lshape_boxes, lshape_headings, place_boxes
 from delis.box_priors import fit_priors, load_priors
 from delis.errors import InputError
 from delis.geometry import fit_boxes
@@ -145,6 +145,63 @@ def test_fit_priors_recovers_sizes_and_the_flip_side():
     assert np.isclose(car["bottom_median"], 0.2, atol=0.05) and car["bottom"] in (0.1, 0.15, 0.2, 0.25)
     assert car["train_hit_rate"] > 0.8
     assert table["provenance"] == {"test": True}
+
+
+def test_cluster_ground_from_the_context_and_where_it_is_unknown():
+    fitted = np.array([[10, 0, -0.9, 4, 1.7, 1.2, 0]] * 4, np.float64)  # lowest point at -1.5 m
+    ctx = np.zeros((4, 7))
+    ctx[:, 0] = [1, 1, 0, 1]
+    ctx[:, 2] = [0.2, 2.5, 0.2, -0.3]  # above ground: plausible, a sign 2.5 m up, no scan, under the ground
+    g = cluster_ground(ctx, fitted)
+    assert np.isclose(g[0], -1.7) and np.isnan(g[1:]).all()
+    assert np.isnan(cluster_ground(None, fitted)).all()
+    assert cluster_ground(ctx[:0], fitted[:0]).shape == (0,)
+
+
+def test_ground_rules_stand_the_box_on_the_ground():
+    pts, _ = l_shape(np.array([12.0, -4.0]), 0.0, l=4.0, w=1.6, noise=0.0)
+    pts[:, 2] = np.linspace(-1.3, -0.4, len(pts))  # a car whose lowest 40 cm went with the ground
+    theta = lshape_headings(pts[None])
+    zlim = np.array([[-1.3, -0.4]])
+    base = dict(PRIORS["classes"]["Car"], ground_offset=0.05, top_offset=0.1)
+    for rule, bottom, top in (("ground_size", -1.65, -0.15), ("ground_top", -1.65, -0.3)):
+        table = {"classes": {"Car": dict(base, vertical=rule)}}
+        box = place_boxes(pts[None], theta, ["Car"], table, np.array([-1.7]), zlim)[0]
+        assert np.isclose(box[2] - box[5] / 2, bottom) and np.isclose(box[2] + box[5] / 2, top), (rule, box)
+        # the ground unknown: the points' rule, as without any ground
+        unknown = place_boxes(pts[None], theta, ["Car"], table, np.array([np.nan]), zlim)[0]
+        points = place_boxes(pts[None], theta, ["Car"], {"classes": {"Car": base}}, None, zlim)[0]
+        assert np.allclose(unknown, points)
+        # 0.2 m below the lowest point makes it 1.1 m tall, under partial x H: grown down from the top
+        assert np.isclose(points[2] - points[5] / 2, -0.4 - 1.5)
+    with pytest.raises(ValueError, match="vertical"):
+        place_boxes(pts[None], theta, ["Car"], {"classes": {"Car": dict(base, vertical="up")}}, np.array([-1.7]))
+
+
+def test_fit_priors_chooses_the_ground_rule_where_the_points_start_and_end_at_any_height():
+    # cars 1.5 m tall on the ground (z = -1.7) whose lowest seen point is anywhere from 0.1 to
+    # 0.7 m up and whose highest anywhere from the roof to 0.4 m under it (far cars lose the
+    # roof's ring): no offset from the points finds the box, the ground and the class's height do
+    recs = []
+    rng = np.random.default_rng(5)
+    for i in range(40):
+        c = np.array([15.0 + i % 5, -4.0 - i % 3])
+        pts, _ = l_shape(c, 0.0, l=4.0, w=1.7, seed=i)
+        lo, hi = -1.7 + rng.uniform(0.1, 0.7), -0.2 - rng.uniform(0.0, 0.4)
+        pts[:, 2] = rng.uniform(lo, hi, len(pts))
+        pts[0, 2], pts[1, 2] = lo, hi
+        recs.append({"type": "Car", "drive": f"d{i % 4}", "gt_box": np.array([*c, -0.95, 4.0, 1.7, 1.5, 0.0]),
+                     "raw_points": pts, "theta": lshape_headings(pts[None])[0], "ground": -1.7 + rng.normal(0, 0.01),
+                     "zlim": (lo, hi)})
+    car = fit_priors(recs)["classes"]["Car"]
+    assert car["vertical"] == "ground_size"
+    assert abs(car["ground_offset"]) < 0.03
+    assert car["train_hit_rate"] > 0.9
+    # without the ground the rule stays with the points, and fits worse
+    for r in recs:
+        r.pop("ground")
+    pts_only = fit_priors(recs)["classes"]["Car"]
+    assert pts_only["vertical"] == "points" and pts_only["train_hit_rate"] < car["train_hit_rate"] - 0.1
 
 
 def test_lshape_heading_beats_min_area_on_the_real_object_frames(object_root):

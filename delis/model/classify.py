@@ -286,13 +286,14 @@ def classify_segments(segments, clf: Classifier, complete: bool = True, boxes=No
     segments.class_ids = (probs.argmax(1) if len(probs) else np.zeros(0)).astype(np.int32)
     segments.scores = (probs.max(1) if len(probs) else np.zeros(0)).astype(np.float32)
     if complete:
-        from ..boxes import BoxConfig, fit_named_boxes
+        from ..boxes import BoxConfig, cluster_ground, fit_named_boxes
 
         fitted = segments.fitted_boxes
         if fitted is None:
             fitted = np.asarray(segments.boxes, np.float32).reshape(-1, 7).copy()
         names = [str(segments.class_names[i]) for i in segments.class_ids]
-        segments.boxes = fit_named_boxes(raw, fitted, names, boxes or BoxConfig()).astype(np.float32).reshape(-1, 7)
+        ground = cluster_ground(segments.context, fitted)
+        segments.boxes = fit_named_boxes(raw, fitted, names, boxes or BoxConfig(), ground).astype(np.float32).reshape(-1, 7)
         segments.fitted_boxes = fitted
         from ..score import load_score_model, score_features
 
