@@ -16,7 +16,8 @@ Per class the table holds (see :func:`delis.boxes.place_boxes` for how each is u
 - ``partial``, ``length_axis``, ``one_face_max``, ``ray_offset``, ``bottom``, ``seen_min``: chosen on the matched clusters
   from a small grid (:data:`GRID`), for the largest share of boxes over KITTI's IoU threshold
   (Car 0.7, Pedestrian and Cyclist 0.5; BEV and 3D counted alike), mean IoU breaking ties;
-- ``vertical`` with ``ground_offset`` and ``top_offset``: then, on the same criterion, the rule
+- ``vertical`` with ``ground_offset``, ``top_offset`` (and ``min_height`` from :data:`MIN_HEIGHT`
+  for ``ground_max``): then, on the same criterion, the rule
   for the box's bottom and top (:data:`delis.boxes.VERTICAL`): from the points alone, or standing
   on the local ground under the cluster. The offsets are drive-weighted medians: of the labelled
   bottom's height over that ground, and of the labelled top's over the highest point.
@@ -50,6 +51,10 @@ GRID = {
                 "length_axis": (("longer", 0.0), ("ego", 0.4), ("ego", 0.5), ("ego", 0.6)),
                 "ray_offset": (None, 0.1, 0.2), "bottom": (0.1, 0.15, 0.2, 0.25), "seen_min": (0.0, 0.3)},
 }
+
+
+#: the ``min_height`` shares of the class's height that the ``ground_max`` rule tries
+MIN_HEIGHT = (0.8, 0.9, 1.0)
 
 
 @lru_cache(maxsize=4)
@@ -167,10 +172,13 @@ def fit_priors(records, sources: dict | None = None) -> dict:
                 offsets = {"ground_offset": round(_wmedian(gt_bottom[known] - ground[known], wk), 3),
                            "top_offset": round(_wmedian(gt_top[known] - zl[known, 1], wk), 3)}
                 for rule in VERTICAL[1:]:
-                    trial = dict(best[1], vertical=rule, **offsets)
-                    key = score(trial)
-                    if key > best[0]:
-                        best = (key, trial)
+                    for tall in MIN_HEIGHT if rule == "ground_max" else (None,):
+                        trial = dict(best[1], vertical=rule, **offsets)
+                        if tall is not None:
+                            trial["min_height"] = tall
+                        key = score(trial)
+                        if key > best[0]:
+                            best = (key, trial)
             pr = best[1]
             pr["train_hit_rate"], pr["train_mean_iou"] = round(best[0][0], 3), round(best[0][1], 3)
             pr["n_matched"] = len(found)

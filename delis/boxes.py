@@ -186,7 +186,10 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     and top are found: ``"points"``, the default, from the points alone, as ``bottom`` above says;
     ``"ground_top"``: the bottom ``ground_offset`` above the local ground and the top
     ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
-    above it). The ground rules need ``ground``; clusters whose ground is NaN keep ``"points"``.
+    above it; ``"ground_max"``: the same bottom, the higher of the two tops, the one from the
+    points and ``min_height`` times the class's height: a near object's roof is seen, a far one's
+    falls between two beams). The ground rules need ``ground``; clusters whose ground is NaN keep
+    ``"points"``.
 
     ground: (K,) the local ground height under each cluster (:func:`cluster_ground`), NaN where
     unknown; None: unknown for all. zlim: (K, 2) the lowest and highest of all each cluster's
@@ -214,7 +217,7 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
 
 
 #: the rules of a prior's ``vertical`` (see :func:`place_boxes`)
-VERTICAL = ("points", "ground_top", "ground_size")
+VERTICAL = ("points", "ground_top", "ground_size", "ground_max")
 
 
 def _vertical(zmin, zmax, ground, pr):
@@ -232,7 +235,12 @@ def _vertical(zmin, zmax, ground, pr):
         raise ValueError(f"box priors: vertical must be one of {VERTICAL}, not {rule!r}")
     ok = np.isfinite(ground)
     gb = np.where(ok, ground, 0.0) + pr.get("ground_offset", 0.0)
-    top = zmax + pr.get("top_offset", 0.0) if rule == "ground_top" else gb + H
+    if rule == "ground_top":
+        top = zmax + pr.get("top_offset", 0.0)
+    elif rule == "ground_size":
+        top = gb + H
+    else:
+        top = np.maximum(zmax + pr.get("top_offset", 0.0), gb + pr.get("min_height", 1.0) * H)
     # never a box thinner than 10 cm, whatever a wrong ground says
     gh = np.maximum(top - gb, 0.1)
     return np.where(ok, gb, bottom), np.where(ok, gh, h)

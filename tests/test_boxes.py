@@ -164,8 +164,9 @@ def test_ground_rules_stand_the_box_on_the_ground():
     theta = lshape_headings(pts[None])
     zlim = np.array([[-1.3, -0.4]])
     base = dict(PRIORS["classes"]["Car"], ground_offset=0.05, top_offset=0.1)
-    for rule, bottom, top in (("ground_size", -1.65, -0.15), ("ground_top", -1.65, -0.3)):
-        table = {"classes": {"Car": dict(base, vertical=rule)}}
+    for rule, bottom, top in (("ground_size", -1.65, -0.15), ("ground_top", -1.65, -0.3),
+                              ("ground_max", -1.65, -1.65 + 0.9 * 1.5)):
+        table = {"classes": {"Car": dict(base, vertical=rule, min_height=0.9)}}
         box = place_boxes(pts[None], theta, ["Car"], table, np.array([-1.7]), zlim)[0]
         assert np.isclose(box[2] - box[5] / 2, bottom) and np.isclose(box[2] + box[5] / 2, top), (rule, box)
         # the ground unknown: the points' rule, as without any ground
@@ -174,6 +175,10 @@ def test_ground_rules_stand_the_box_on_the_ground():
         assert np.allclose(unknown, points)
         # 0.2 m below the lowest point makes it 1.1 m tall, under partial x H: grown down from the top
         assert np.isclose(points[2] - points[5] / 2, -0.4 - 1.5)
+    # ground_max: the points' top where it is higher than min_height x the class's height
+    low = {"classes": {"Car": dict(base, vertical="ground_max", min_height=0.5)}}
+    box = place_boxes(pts[None], theta, ["Car"], low, np.array([-1.7]), zlim)[0]
+    assert np.isclose(box[2] + box[5] / 2, -0.3)
     with pytest.raises(ValueError, match="vertical"):
         place_boxes(pts[None], theta, ["Car"], {"classes": {"Car": dict(base, vertical="up")}}, np.array([-1.7]))
 
