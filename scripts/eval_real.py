@@ -390,9 +390,27 @@ def scan_shape_features(d: dict) -> np.ndarray:
     return shape_features(d["boxes"], d["n_points"], d["context"], d["centroids"], d["raw_points"])
 
 
-def shape_training(real: list[dict], hold_out: set[str]):
-    """Features and labels of the real segments outside ``hold_out`` that train the shape model:
-    objects and background (:mod:`delis.model.labelling`), every one of them."""
+def crop_shape_features(d: dict) -> np.ndarray:
+    """(M, F) shape-model features of a prepared scan's ground-truth crops (their points inside
+    each labelled box, ground removed, with their scan context), resampled and boxed as the
+    pipeline does its segments (:func:`delis.clusters.build_segments`)."""
+    from delis.clusters import build_segments
+    from delis.model.shape import SHAPE_FEATURES, shape_features
+    from delis.pipeline import PipelineConfig
+
+    sizes = np.diff(d["crop_offsets"])
+    if not len(sizes):
+        return np.zeros((0, len(SHAPE_FEATURES)))
+    pcfg = PipelineConfig()
+    segs = build_segments(d["crop_points"], np.repeat(np.arange(len(sizes)), sizes), pcfg.sample, seed=pcfg.seed)
+    return shape_features(segs.boxes, segs.n_points, d["crop_context"], segs.centroids, segs.raw_points)
+
+
+def shape_training(real: list[dict], hold_out: set[str], crops: bool = True):
+    """Features and labels of the real scans outside ``hold_out`` that train the shape model:
+    their object and background segments (:mod:`delis.model.labelling`), every one of them, and
+    with ``crops`` their ground-truth crops (the labelled objects whole, as augmentation: about
+    one crop per object segment, and the objects the segmentation splits or merges)."""
     from delis.model.labelling import BACKGROUND, OBJECT
 
     X, y = [], []
@@ -402,6 +420,9 @@ def shape_training(real: list[dict], hold_out: set[str]):
         keep = np.isin(d["labels_kind"], (OBJECT, BACKGROUND)) & (d["labels_label"] >= 0)
         X.append(scan_shape_features(d)[keep])
         y.append(d["labels_label"][keep])
+        if crops and len(d["crop_class"]):
+            X.append(crop_shape_features(d))
+            y.append(d["crop_class"].astype(np.int64))
     return np.concatenate(X), np.concatenate(y)
 
 
@@ -412,7 +433,7 @@ def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
     from delis.model.shape import SHAPE_FEATURES, SHAPE_PARAMS, train_shape_model
 
     key = hashlib.sha1(json.dumps({"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
-                                   "stage": args.stage_key}, sort_keys=True).encode()).hexdigest()[:10]
+                                   "stage": args.stage_key, "crops": True}, sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
         t = time.time()

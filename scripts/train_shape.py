@@ -4,7 +4,7 @@
 
 The real scans, their segments and labels are those of scripts/eval_real.py (the same cache):
 the KITTI object frames, every --raw-step-th scan of the raw drive and the SemanticKITTI frames
-in ../shared/kitti. Every object and background segment trains the trees
+in ../shared/kitti. Every object and background segment, and every ground-truth crop, trains the trees
 (delis.model.shape.SHAPE_PARAMS, the recipe that each fold of eval_real.py trains and is
 measured with); the model is exported to plain arrays, so inference needs no scikit-learn.
 """
