@@ -37,7 +37,16 @@ BEV_THR = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
 
 
 def cached_priors(objects):
-    path = f"/tmp/delis_box_lodo_priors_{os.getuid()}.pkl"
+    """:func:`eval_boxes.lodo_priors`, cached under /tmp keyed by the box code and the objects (a
+    stale table, fitted by older rules, is never read)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for mod in ("boxes.py", "box_priors.py"):
+        with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "delis", mod), "rb") as f:
+            h.update(f.read())
+    h.update(repr([(o["drive"], o["frame"], o["type"], o.get("ground"), o.get("zlim")) for o in objects]).encode())
+    path = f"/tmp/delis_box_lodo_priors_{os.getuid()}_{h.hexdigest()[:12]}.pkl"
     if os.path.exists(path):
         with open(path, "rb") as f:
             return pickle.load(f)
@@ -153,7 +162,9 @@ def main():
                     help="oof_clusters.npz of scripts/eval_real.py (branch i9): fit on every drive's out-of-fold "
                          "class probabilities instead of the bundled model's on the drives it never saw")
     ap.add_argument("--misc-bias", type=float, default=None,
-                    help="Misc prior for the scored probabilities [default: the bundled model's]")
+                    help="Misc prior for the scored probabilities [default: delis run's, 0 with the shape model]")
+    ap.add_argument("--no-shape", dest="shape", action="store_false",
+                    help="classify with the PointNet alone (and take the records' PointNet probabilities)")
     a = ap.parse_args()
     from delis.evaluate.boxes import ap_summary
     from delis.model.classify import Classifier
@@ -161,17 +172,20 @@ def main():
 
     objects, frames = cached_gather(keep_segments=True)
     priors = cached_priors(objects)
-    clf = Classifier(threads=1, misc_bias=0.0)
-    default_bias = float(clf.meta.get("misc_logit_bias", 0.0)) if a.misc_bias is None else a.misc_bias
+    # the probabilities at Misc prior 0; the prior delis run applies is the default one's
+    clf = Classifier(threads=1, shape_model=a.shape, misc_bias=0.0)
+    default_bias = Classifier(threads=1, shape_model=a.shape).misc_bias if a.misc_bias is None else a.misc_bias
+    what = "PointNet and shape model" if a.shape else "PointNet alone"
     if a.records:
-        frames, raw_probs, classes = records_probs(frames, a.records)
-        source = f"out-of-fold probabilities of {a.records} (scripts/eval_real.py, leave-one-drive-out classifiers)"
+        frames, raw_probs, classes = records_probs(frames, a.records, combined=a.shape)
+        source = (f"out-of-fold probabilities of {a.records} (scripts/eval_real.py, leave-one-drive-out classifiers, "
+                  f"{what})")
     else:
         frames = [f for f in frames if f["drive"] not in BUNDLED_TRAIN_DRIVES]
-        raw_probs = [clf.predict_raw(f["segments"].raw_points) if len(f["segments"]) else np.zeros((0, 4))
+        raw_probs = [clf.predict_segments(f["segments"]) if len(f["segments"]) else np.zeros((0, 4))
                      for f in frames]
         classes = list(clf.classes)
-        source = "the bundled model on the drives it never saw"
+        source = f"the bundled model ({what}) on the drives its PointNet never saw"
     report = {"drives": sorted({f["drive"] for f in frames}), "misc_bias": default_bias, "probabilities": source,
               "frames": len(frames)}
     print(f"Class probabilities: {source}; Misc prior {default_bias:g}; {len(frames)} frames\n")
