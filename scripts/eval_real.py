@@ -27,8 +27,10 @@ Reported (objects of >= --min-points points within 40 m, per class and range ban
                    labelled region: the camera's view where boxes are the labels, 360 degrees
                    for SemanticKITTI; not in a DontCare region) within 40 m called Car,
                    Pedestrian or Cyclist, per scan;
-  Car BEV AP       moderate, R40 and R11 (delis/evaluate/kitti_ap.py, boxes completed by class),
-                   on the object frames (label_2 files);
+  Car BEV AP       moderate, R40 and R11 (delis/evaluate/kitti_ap.py), on the object frames
+                   (label_2 files), the clusters named Car boxed by geometry.complete_boxes (the
+                   previous completion, no learned priors: it ranks classifiers; the default
+                   boxes are measured by scripts/eval_boxes.py on these records);
   occlusion        found-and-named for unoccluded vs partly or largely occluded objects (KITTI
                    occlusion 0 vs 1-2; object frames and tracklets).
 Markdown tables go to stdout; the out-of-fold records to --out (default ~/.cache/delis/eval_real,
