@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import KITTI, need
 
 from delis.boxes import BoxConfig, cluster_ground, fit_named_boxes, lshape_boxes, lshape_headings, place_boxes
 from delis.box_priors import fit_priors, load_priors
@@ -235,3 +236,36 @@ def test_lshape_heading_beats_min_area_on_the_real_object_frames(object_root):
     e_ma = pair_figures(np.array(fitted), np.array(gt))["axis_error"].mean()
     e_ls = pair_figures(np.array(lshape), np.array(gt))["axis_error"].mean()
     assert e_ls < 0.7 * e_ma, (e_ls, e_ma)
+
+
+def test_boxes_on_the_ground_fit_the_real_cars_better_in_3d(object_root):
+    """The real cars of the shared object and object_fov frames whose cluster the default
+    segmentation finds: the box standing on the local ground (the bundled priors' rule) overlaps the
+    labelled box more in 3D than the same priors with the ground unknown (the points' rule)."""
+    from delis.box_priors import _ious
+    from delis.evaluate.segmentation import match_objects, object_point_sets
+    from delis.io.readers import open_input
+    from delis.pipeline import segment_scan
+
+    on, off, gt = [], [], []
+    for root in (object_root, need(KITTI / "object_fov" / "training")):
+        ds = open_input(str(root))
+        for i in range(len(ds)):
+            scan = ds[i]
+            if scan.gt_boxes is None:
+                continue
+            segs = segment_scan(scan)
+            ground = cluster_ground(segs.context, segs.boxes)
+            objs = object_point_sets(scan)
+            for (typ, _, box), r in zip(objs, match_objects(segs.labels, objs)):
+                if typ == "Car" and r["status"] == "found":
+                    k = r["cluster"]
+                    raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
+                    on.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), ground[k:k + 1])[0])
+                    off.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), None)[0])
+                    gt.append(box)
+    assert len(gt) >= 15, len(gt)
+    i_on, _ = _ious(np.array(on), np.array(gt))
+    i_off, _ = _ious(np.array(off), np.array(gt))
+    assert i_on.mean() > i_off.mean() + 0.02, (i_on.mean(), i_off.mean())
+    assert (i_on >= 0.7).sum() > (i_off >= 0.7).sum()
