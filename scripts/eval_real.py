@@ -41,7 +41,8 @@ or $XDG_CACHE_HOME/delis/eval_real):
      2 ambiguous, 3 unlabelled; delis.model.labelling.KIND_NAMES), label (training label: class
      id in Car, Pedestrian, Cyclist, Misc, or -1), probs (K, 4) class probabilities of the fold's
      PointNet (columns: classes; misc prior 0), shape_probs (K, 4) those of the fold's shape model
-     (unless --no-shape), box (K, 7) fitted box x y z l w h yaw (Velodyne),
+     and pointnet_weight (K,) the PointNet's weight that combines them (the fold's nested choice;
+     unless --no-shape), box (K, 7) fitted box x y z l w h yaw (Velodyne),
      box_completed (K, 7) the box completed for the predicted class, n_points, range (BEV of the
      centroid), centroid (K, 3), context (K, 7) (columns: context_names), in_region (bool),
      gt_class (class id of the object of largest point IoU, -1 none), gt_type (its KITTI type,
@@ -456,18 +457,26 @@ PRIOR_GRID = tuple(float(b) for b in np.round(np.arange(-2.0, 1.01, 0.25), 2))
 FA_BUDGET = {"camera": 0.4, "360": 1.6}
 
 
+def within_budget(rep: dict) -> bool:
+    """Whether a report's false alarms per scan stay within :data:`FA_BUDGET` in every view."""
+    ok = True
+    for group, budget in FA_BUDGET.items():
+        n = rep["scans"].get(group, 0)
+        fa = sum(v for k, v in rep["false_alarms"].items() if k.startswith(group + "/"))
+        ok &= not n or fa / n <= budget
+    return ok
+
+
+def on_folds(real, probs: dict, folds: set[str]) -> dict:
+    keys = {f"{d['source']}/{d['frame']}" for d in real if d["fold"] in folds}
+    return {k: p for k, p in probs.items() if k in keys}
+
+
 def choose_prior(real, probs: dict, args, folds: set[str]) -> float:
     """The prior of :data:`PRIOR_GRID` that the rule (:data:`FA_BUDGET`) picks on these folds' scans."""
-    keys = {f"{d['source']}/{d['frame']}" for d in real if d["fold"] in folds}
-    sub = {k: p for k, p in probs.items() if k in keys}
+    sub = on_folds(real, probs, folds)
     for b in PRIOR_GRID:
-        rep = evaluate(real, sub, args, b, ap=False)
-        ok = True
-        for group, budget in FA_BUDGET.items():
-            n = rep["scans"].get(group, 0)
-            fa = sum(v for k, v in rep["false_alarms"].items() if k.startswith(group + "/"))
-            ok &= not n or fa / n <= budget
-        if ok:
+        if within_budget(evaluate(real, sub, args, b, ap=False)):
             return b
     return PRIOR_GRID[-1]
 
@@ -486,6 +495,54 @@ def nested_prior(real, probs: dict, args) -> tuple[dict, dict[str, float], float
         if k in probs:
             out[k] = with_misc_prior(probs[k], CLASSES, chosen[d["fold"]])
     return out, chosen, choose_prior(real, probs, args, set(folds))
+
+
+#: The PointNet's weights in the combination that the nested choice tries, (near, far) of
+#: :func:`delis.model.shape.pointnet_weights` with ``near_range`` NEAR_RANGE, and its rule: the most
+#: objects found and named at Misc prior 0 with the false alarms within :data:`FA_BUDGET` on the
+#: folds it is chosen on (the first in this order on a tie). Set after seeing, on these folds, the
+#: trees veto near objects that the PointNet named right (README).
+WEIGHT_GRID = tuple((n, f) for n in (0.5, 0.6, 0.7, 0.8, 0.9) for f in (0.4, 0.5, 0.6))
+NEAR_RANGE = 20.0
+
+
+def weighted(real, probs: dict, shape: dict, near: float, far: float) -> dict:
+    """{scan: PointNet and shape probabilities combined with these range weights}."""
+    from delis.model.shape import combine, pointnet_weights
+
+    w = {"near": near, "far": far, "near_range": NEAR_RANGE}
+    return {f"{d['source']}/{d['frame']}": combine(probs[k], shape[k], pointnet_weights(d["centroids"], w))
+            for d in real if (k := f"{d['source']}/{d['frame']}") in probs and k in shape}
+
+
+def choose_weights(real, combos: dict, args, folds: set[str]) -> tuple[float, float]:
+    """The (near, far) of :data:`WEIGHT_GRID` that the rule picks on these folds' scans."""
+    best, best_n = (0.5, 0.5), -1
+    for w in WEIGHT_GRID:
+        rep = evaluate(real, on_folds(real, combos[w], folds), args, 0.0, ap=False)
+        n = sum(o["named"] for o in rep["objects"])
+        if within_budget(rep) and n > best_n:
+            best, best_n = w, n
+    return best
+
+
+def nested_weights(real, probs: dict, shape: dict, args):
+    """(combined probabilities with each fold's own weights, {fold: (near, far)}, the weights chosen
+    on every fold, {scan: (K,) PointNet weight per cluster}): each fold's weights are chosen by
+    :func:`choose_weights` on the other folds' scans only."""
+    from delis.model.shape import pointnet_weights
+
+    combos = {w: weighted(real, probs, shape, *w) for w in WEIGHT_GRID}
+    folds = sorted({d["fold"] for d in real if f"{d['source']}/{d['frame']}" in combos[WEIGHT_GRID[0]]})
+    chosen = {f: choose_weights(real, combos, args, set(folds) - {f}) for f in folds}
+    out, per_cluster = {}, {}
+    for d in real:
+        k = f"{d['source']}/{d['frame']}"
+        if k in combos[WEIGHT_GRID[0]]:
+            w = chosen[d["fold"]]
+            out[k] = combos[w][k]
+            per_cluster[k] = pointnet_weights(d["centroids"], {"near": w[0], "far": w[1], "near_range": NEAR_RANGE})
+    return out, chosen, choose_weights(real, combos, args, set(folds)), per_cluster
 
 
 def fold_groups(folds: list[str], n: int) -> list[list[str]]:
@@ -628,7 +685,7 @@ def summary_row(rep: dict) -> dict:
             "car_bev_ap_r40": (rep.get("car_bev_ap") or {}).get("R40")}
 
 
-def write_records(real, probs: dict, path: Path, shape: dict | None = None) -> None:
+def write_records(real, probs: dict, path: Path, shape: dict | None = None, weights: dict | None = None) -> None:
     """The out-of-fold per-cluster and per-object records (layout in the module docstring)."""
     from delis.context import CONTEXT_NAMES
     from delis.evaluate.iou import bev_iou_pairs, iou3d_pairs, velo_bev
@@ -670,6 +727,8 @@ def write_records(real, probs: dict, path: Path, shape: dict | None = None) -> N
         cols["probs"].append(p.reshape(K, 4))
         if shape is not None:
             cols["shape_probs"].append(shape[k].reshape(K, 4))
+        if weights is not None:
+            cols["pointnet_weight"].append(np.asarray(weights[k], np.float64).reshape(K))
         cols["box"].append(d["boxes"].reshape(K, 7))
         cols["box_completed"].append(np.asarray(comp, np.float32).reshape(K, 7))
         cols["n_points"].append(d["n_points"])
@@ -782,14 +841,21 @@ def main(argv=None) -> int:
     report = {"command": "python scripts/eval_real.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "recipe": recipe(args), "sources": sorted(sources), "folds": sorted({d["fold"] for d in real}),
               "stage_key": args.stage_key}
-    shape = None
+    shape = weights = None
     runs = [("pointnet", "PointNet alone", probs)]
     if args.shape:
         from delis.model.shape import combine
 
         shape = run_shape_lodo(real, args, cache / "pred")
-        both = {k: combine(p, shape[k]) for k, p in probs.items() if k in shape}
-        runs = [("combined", "PointNet and shape model (the default)", both)] + runs
+        both, chosen_w, overall_w, weights = nested_weights(real, probs, shape, args)
+        report["weights"] = {"per_fold": chosen_w, "all_folds": overall_w, "grid": WEIGHT_GRID,
+                             "near_range": NEAR_RANGE}
+        equal = {k: combine(p, shape[k]) for k, p in probs.items() if k in shape}
+        print(f"\nPointNet weight in the combination (near {NEAR_RANGE:g} m, far), chosen per fold on the other "
+              f"folds: " + ", ".join(f"{f} {w}" for f, w in chosen_w.items()) + f"; on every fold: {overall_w}")
+        runs = [("combined", "PointNet and shape model, weights by range chosen per fold on the other folds "
+                             "(the default)", both),
+                ("combined_equal", "PointNet and shape model, plain geometric mean", equal)] + runs
     for name, title, pr in runs:
         report[name] = {}
         for mb in args.misc_bias:
@@ -808,7 +874,7 @@ def main(argv=None) -> int:
             report[name]["nested"] = {k: v for k, v in rep.items() if k != "objects"} | {
                 "summary": summary_row(rep), "priors": chosen, "prior_all_folds": overall,
                 "grid": PRIOR_GRID, "budget": FA_BUDGET}
-    write_records(real, probs, out / "oof_clusters.npz", shape)
+    write_records(real, probs, out / "oof_clusters.npz", shape, weights)
     report["seconds"] = round(time.time() - t0, 1)
     from delis.io.writers import atomic_write
 

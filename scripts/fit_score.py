@@ -61,7 +61,7 @@ def records_probs(frames, path, combined: bool = False):
     """Out-of-fold class probabilities (misc prior 0) from scripts/eval_real.py's oof_clusters.npz
     (branch i9), joined to these frames' clusters by frame and centroid; frames it lacks are
     dropped. combined: the PointNet's combined with the fold's shape model (the records'
-    shape_probs, as `delis run` does), else the PointNet's alone. Returns (frames, probs list,
+    shape_probs and pointnet_weight, as `delis run` does), else the PointNet's alone. Returns (frames, probs list,
     class names)."""
     z = np.load(path)
     if combined and "shape_probs" not in z.files:
@@ -89,7 +89,8 @@ def records_probs(frames, path, combined: bool = False):
         if combined:
             from delis.model.shape import combine
 
-            p = combine(p, np.asarray(z["shape_probs"][rows[j]], np.float64))
+            w = np.asarray(z["pointnet_weight"][rows[j]], np.float64) if "pointnet_weight" in z.files else 0.5
+            p = combine(p, np.asarray(z["shape_probs"][rows[j]], np.float64), w)
         out_p.append(p)
     if missing:
         print(f"(records: {missing} clusters had no match; their frames are left out)", file=sys.stderr)

@@ -7,11 +7,16 @@ the KITTI object frames, every --raw-step-th scan of the raw drive and the Seman
 in ../shared/kitti. Every object and background segment, and every ground-truth crop, trains the trees
 (delis.model.shape.SHAPE_PARAMS, the recipe that each fold of eval_real.py trains and is
 measured with); the model is exported to plain arrays, so inference needs no scikit-learn.
+
+The PointNet's weight in the combination, by range (meta ``pointnet_weight``,
+delis.model.shape.pointnet_weights), is the one scripts/eval_real.py chose on every fold by its
+fixed rule (report.json's ``weights.all_folds``); --pointnet-weight NEAR FAR sets it instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -26,7 +31,17 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-step", type=int, default=5, help="every n-th scan of the raw drive (as eval_real.py)")
     ap.add_argument("--min-points", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1, help="as eval_real.py's --seed")
+    ap.add_argument("--report", default=str(ER.CACHE / "report.json"), help="eval_real.py's report.json")
+    ap.add_argument("--pointnet-weight", type=float, nargs=2, metavar=("NEAR", "FAR"), default=None,
+                    help="the PointNet's weight within and beyond eval_real.NEAR_RANGE [default: the report's]")
     a = ap.parse_args(argv)
+    if a.pointnet_weight is None:
+        try:
+            with open(a.report) as f:
+                a.pointnet_weight = json.load(f)["weights"]["all_folds"]
+        except (OSError, ValueError, KeyError) as e:
+            raise SystemExit(f"{a.report}: no eval_real.py weights ({e.__class__.__name__}: {e}); "
+                             "run scripts/eval_real.py first or give --pointnet-weight NEAR FAR") from None
 
     from delis.model.data import CLASSES
     from delis.model.shape import train_shape_model
@@ -39,7 +54,9 @@ def main(argv=None) -> int:
     X, y = ER.shape_training(real, set())
     meta = {"command": "python scripts/train_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "scans": len(real), "folds": sorted({d["fold"] for d in real}), "stage_key": key,
-            "misc_logit_bias": 0.0}
+            "misc_logit_bias": 0.0,
+            "pointnet_weight": {"near": float(a.pointnet_weight[0]), "far": float(a.pointnet_weight[1]),
+                                "near_range": ER.NEAR_RANGE}}
     model = train_shape_model(X, y, CLASSES, seed=a.seed, meta=meta)
     model.save(a.out)
     ER.log(f"shape model: {len(real)} scans, {model.meta['trained_on']}, {len(model.arrays['roots'])} trees, "

@@ -81,6 +81,21 @@ def test_combine_is_the_normalised_geometric_mean():
     assert np.allclose(c.sum(1), 1)
     assert c[0, 0] == pytest.approx(c[0, 3]) and c[1].argmax() == 0
     assert np.allclose(combine(a, a), a)
+    # weighted: all PointNet, all trees, one weight per row
+    assert np.allclose(combine(a, b, 1.0), a) and np.allclose(combine(a, b, 0.0), b)
+    rows = combine(a, b, np.array([1.0, 0.0]))
+    assert np.allclose(rows[0], a[0]) and np.allclose(rows[1], b[1])
+    assert np.allclose(combine(a, b, 0.5), c)
+
+
+def test_pointnet_weights_by_range():
+    from delis.model.shape import EQUAL_WEIGHTS, pointnet_weights
+
+    cen = np.array([[5.0, 3.0, -1.0], [19.0, -5.0, -1.0], [25.0, 0.0, -1.0]])  # BEV range 5.8, 19.6, 25 m
+    w = pointnet_weights(cen, {"near": 0.7, "far": 0.4, "near_range": 20.0})
+    assert np.array_equal(w, [0.7, 0.7, 0.4])
+    assert np.array_equal(pointnet_weights(cen, None), [EQUAL_WEIGHTS["near"]] * 3)
+    assert pointnet_weights(np.zeros((0, 3)), None).shape == (0,)
 
 
 # --- in the pipeline: the bundled shape model with the PointNet --------------------------------
@@ -107,10 +122,15 @@ def test_detect_combines_the_pointnet_and_the_shape_model(object_root, tmp_path)
     alone = delis.Detector(shape_model=False).classify(segs)
     clf = det.classifier
     assert clf.shape is not None and alone.class_scores.shape == got.class_scores.shape
-    # by hand: the network with no Misc prior, the trees, their geometric mean, then the prior (0)
+    # by hand: the network with no Misc prior, the trees, their geometric mean weighted by range
+    # as the bundled trees' meta says, then the prior (0)
     pn = clf.predict_raw(segs.raw_points, context=segs.context, misc_bias=0.0).astype(np.float64)
     X = shape_features(segs.boxes, segs.n_points, segs.context, segs.centroids, segs.raw_points)
-    ref = combine(pn, clf.shape.predict_proba(X))
+    from delis.model.shape import pointnet_weights
+
+    w = pointnet_weights(segs.centroids, clf.shape.meta["pointnet_weight"])
+    assert set(np.unique(w)) <= {clf.shape.meta["pointnet_weight"]["near"], clf.shape.meta["pointnet_weight"]["far"]}
+    ref = combine(pn, clf.shape.predict_proba(X), w)
     assert np.allclose(got.class_scores, ref, atol=1e-6)
     assert np.array_equal(got.class_ids, ref.argmax(1))
     # the PointNet alone keeps its own prior (1.0): more Misc than with no prior

@@ -45,8 +45,9 @@ class Classifier:
     shape_model: True (default) = the bundled shape model (:mod:`delis.model.shape`, gradient-boosted
     trees on each cluster's size, shape and context), a path = that one, False or None = none.
     :meth:`predict_segments` (what ``delis classify``/``run`` use) then combines the PointNet's
-    and the trees' probabilities (their geometric mean), and the Misc bias applies to that; the
-    other ``predict_*`` methods are the PointNet's alone. ``shape`` is the loaded model or None
+    and the trees' probabilities (their geometric mean, weighted by range as the shape model's
+    ``pointnet_weight`` says: :func:`delis.model.shape.pointnet_weights`), and the Misc bias
+    applies to that; the other ``predict_*`` methods are the PointNet's alone. ``shape`` is the loaded model or None
     (also when its classes are not the checkpoint's).
     """
 
@@ -173,7 +174,8 @@ class Classifier:
     def predict_segments(self, segments) -> np.ndarray:
         """Class probabilities (K, C) float32 of a :class:`delis.clusters.Segments`' clusters: the
         PointNet's on the resampled points (resampled again where the model takes another count)
-        with their context, combined with the shape model's when there is one; then the Misc bias."""
+        with their context, combined with the shape model's when there is one (weighted by range,
+        :func:`delis.model.shape.pointnet_weights`); then the Misc bias."""
         raw = np.asarray(segments.raw_points, dtype=np.float32)
         ctx = getattr(segments, "context", None)
         if len(raw) == 0:
@@ -185,12 +187,12 @@ class Classifier:
             pn = self.predict_raw(raw, context=ctx, misc_bias=bias)
         if self.shape is None:
             return pn
-        from .shape import combine, shape_features
+        from .shape import combine, pointnet_weights, shape_features
 
         fitted = segments.fitted_boxes if segments.fitted_boxes is not None else segments.boxes
         X = shape_features(fitted, segments.n_points, ctx, segments.centroids, raw)
         sp = self.shape.predict_proba(X)[:, [self.shape.classes.index(c) for c in self.classes]]
-        p = combine(pn.astype(np.float64), sp)
+        p = combine(pn.astype(np.float64), sp, pointnet_weights(segments.centroids, self.shape.meta.get("pointnet_weight")))
         if self._misc is not None:
             p = with_misc_prior(p, self.classes, self.misc_bias)
         return p.astype(np.float32)

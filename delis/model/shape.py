@@ -76,7 +76,8 @@ class ShapeModel:
     """Exported gradient-boosted trees: ``ShapeModel.load(path)``, ``predict_proba(X)``.
 
     Attributes: classes (names, in the output's column order), features (SHAPE_FEATURES it was
-    trained on), meta (training data, parameters, scikit-learn version).
+    trained on), meta (training data, parameters, scikit-learn version, and ``pointnet_weight``:
+    the PointNet's weight in :func:`combine` by range, :func:`pointnet_weights`).
     """
 
     def __init__(self, arrays: dict, meta: dict, path: str = ""):
@@ -162,10 +163,29 @@ class ShapeModel:
         return e / e.sum(1, keepdims=True)
 
 
-def combine(pointnet: np.ndarray, shape: np.ndarray) -> np.ndarray:
-    """The geometric mean of two (K, C) probability tables, renormalised."""
-    e = np.sqrt(np.maximum(pointnet, 1e-12) * np.maximum(shape, 1e-12))
+def combine(pointnet: np.ndarray, shape: np.ndarray, weight: float | np.ndarray = 0.5) -> np.ndarray:
+    """The weighted geometric mean ``pointnet^w * shape^(1 - w)`` of two (K, C) probability tables,
+    renormalised; weight: the PointNet's weight w, one for all rows or (K,) one per row (0.5: the
+    plain geometric mean)."""
+    w = np.asarray(weight, np.float64)
+    w = w.reshape(-1, 1) if w.ndim else w
+    e = np.exp(w * np.log(np.maximum(pointnet, 1e-12)) + (1 - w) * np.log(np.maximum(shape, 1e-12)))
     return e / e.sum(1, keepdims=True)
+
+
+#: The PointNet's weight in :func:`combine` when a shape model does not say: the plain geometric mean.
+EQUAL_WEIGHTS = {"near": 0.5, "far": 0.5, "near_range": 20.0}
+
+
+def pointnet_weights(centroids: np.ndarray, weights: dict | None = None) -> np.ndarray:
+    """(K,) the PointNet's weight in :func:`combine` for clusters with these centroids (K, >=2):
+    ``weights["near"]`` within ``weights["near_range"]`` metres of the sensor (bird's-eye view),
+    ``weights["far"]`` beyond (None: :data:`EQUAL_WEIGHTS`). Near the sensor a cluster has the
+    points for the PointNet to see its shape; far away its box and context say as much."""
+    w = EQUAL_WEIGHTS if weights is None else weights
+    c = np.asarray(centroids, np.float64)
+    r = np.hypot(c[:, 0], c[:, 1]) if len(c) else np.zeros(0)
+    return np.where(r < float(w["near_range"]), float(w["near"]), float(w["far"]))
 
 
 def load_shape_model(path: str | os.PathLike | None = None) -> ShapeModel | None:
