@@ -47,8 +47,8 @@ class Classifier:
     :meth:`predict_segments` (what ``delis classify``/``run`` use) then combines the PointNet's
     and the trees' probabilities (their geometric mean, weighted by range as the shape model's
     ``pointnet_weight`` says: :func:`delis.model.shape.pointnet_weights`), and the Misc bias
-    applies to that; the other ``predict_*`` methods are the PointNet's alone. ``shape`` is the loaded model or None
-    (also when its classes are not the checkpoint's).
+    applies to that; the other ``predict_*`` methods are the PointNet's alone. ``shape`` is the
+    loaded model or None (also when its classes are not the checkpoint's).
     """
 
     def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None,
@@ -192,7 +192,8 @@ class Classifier:
         fitted = segments.fitted_boxes if segments.fitted_boxes is not None else segments.boxes
         X = shape_features(fitted, segments.n_points, ctx, segments.centroids, raw)
         sp = self.shape.predict_proba(X)[:, [self.shape.classes.index(c) for c in self.classes]]
-        p = combine(pn.astype(np.float64), sp, pointnet_weights(segments.centroids, self.shape.meta.get("pointnet_weight")))
+        w = pointnet_weights(segments.centroids, self.shape.meta.get("pointnet_weight"))
+        p = combine(pn.astype(np.float64), sp, w)
         if self._misc is not None:
             p = with_misc_prior(p, self.classes, self.misc_bias)
         return p.astype(np.float32)

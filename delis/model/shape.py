@@ -3,10 +3,11 @@
 The PointNet sees a cluster's 128 points; this second classifier sees a few numbers about it
 (its box, how its points spread and stack, where it stands in the scan) and was trained on the
 real segments and the ground-truth crops of the labelled real scans (no thesis clusters or
-simulated scenes: those have no scan context). The two err differently: on held-out real drives the PointNet finds more
-objects, the trees take far fewer background segments for one. :func:`combine` takes their
-geometric mean, and ``delis classify``/``run`` use it by default (``--no-shape-model`` for the
-PointNet alone). See the README's real-data figures (``scripts/eval_real.py``).
+simulated scenes: those have no scan context). The two err differently: on held-out real drives
+the PointNet finds more objects, the trees take far fewer background segments for one.
+:func:`combine` takes their geometric mean, weighted by range (:func:`pointnet_weights`: the
+PointNet weighs more near the sensor, where a cluster has the points to show its shape), and
+``delis classify``/``run`` use it by default (``--no-shape-model`` for the PointNet alone). See the README's real-data figures (``scripts/eval_real.py``).
 
 The trees are scikit-learn's :class:`~sklearn.ensemble.HistGradientBoostingClassifier`, trained
 by ``scripts/train_shape.py`` and exported to plain arrays (``delis/model/weights/shape_gb.npz``):
