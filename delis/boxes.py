@@ -340,8 +340,7 @@ def fit_named_boxes(raw_points: np.ndarray, fitted: np.ndarray, classes, cfg: Bo
         theta = lshape_headings(pts, cfg.criterion, cfg.angle_step_deg, cfg.d0)
     else:
         theta = fitted[sel, 6]
-    ground = np.full(len(fitted), np.nan) if ground is None else np.asarray(ground, np.float64).reshape(-1)
-    ground = ground[sel]
+    ground = None if ground is None else np.asarray(ground, np.float64).reshape(-1)[sel]
     zlim = np.column_stack([fitted[sel, 2] - fitted[sel, 5] / 2, fitted[sel, 2] + fitted[sel, 5] / 2])
     out[sel] = place_boxes(pts, theta, [c for c, s in zip(classes, sel) if s], table, ground, zlim)
     return out

@@ -210,28 +210,36 @@ def test_fit_priors_chooses_the_ground_rule_where_the_points_start_and_end_at_an
     assert pts_only["vertical"] == "points" and pts_only["train_hit_rate"] < car["train_hit_rate"] - 0.1
 
 
-def test_lshape_heading_beats_min_area_on_the_real_object_frames(object_root):
-    """The real cars of the shared KITTI object frames whose cluster the default segmentation
-    finds: the L-shape axes lie nearer the labelled heading than the min-area box's."""
-    from delis.evaluate.boxes import pair_figures
+def found_cars(*roots):
+    """(segments, cluster index, labelled box) of every real car in the labelled frames under
+    these roots whose cluster the default segmentation finds (point IoU >= 0.5)."""
     from delis.evaluate.segmentation import match_objects, object_point_sets
     from delis.io.readers import open_input
     from delis.pipeline import segment_scan
 
-    ds = open_input(str(object_root))
+    for root in roots:
+        ds = open_input(str(root))
+        for i in range(len(ds)):
+            scan = ds[i]
+            if scan.gt_boxes is None:
+                continue
+            segs = segment_scan(scan)
+            objs = object_point_sets(scan)
+            for (typ, _, box), r in zip(objs, match_objects(segs.labels, objs)):
+                if typ == "Car" and r["status"] == "found":
+                    yield segs, r["cluster"], box
+
+
+def test_lshape_heading_beats_min_area_on_the_real_object_frames(object_root):
+    """The real cars of the shared KITTI object frames whose cluster the default segmentation
+    finds: the L-shape axes lie nearer the labelled heading than the min-area box's."""
+    from delis.evaluate.boxes import pair_figures
+
     fitted, lshape, gt = [], [], []
-    for i in range(len(ds)):
-        scan = ds[i]
-        if scan.gt_boxes is None:
-            continue
-        segs = segment_scan(scan)
-        objs = object_point_sets(scan)
-        for (typ, _, box), r in zip(objs, match_objects(segs.labels, objs)):
-            if typ == "Car" and r["status"] == "found":
-                k = r["cluster"]
-                fitted.append(segs.boxes[k])
-                lshape.append(lshape_boxes(segs.raw_points[k][None])[0])
-                gt.append(box)
+    for segs, k, box in found_cars(object_root):
+        fitted.append(segs.boxes[k])
+        lshape.append(lshape_boxes(segs.raw_points[k][None])[0])
+        gt.append(box)
     assert len(gt) >= 8, len(gt)
     e_ma = pair_figures(np.array(fitted), np.array(gt))["axis_error"].mean()
     e_ls = pair_figures(np.array(lshape), np.array(gt))["axis_error"].mean()
@@ -243,27 +251,14 @@ def test_boxes_on_the_ground_fit_the_real_cars_better_in_3d(object_root):
     segmentation finds: the box standing on the local ground (the bundled priors' rule) overlaps the
     labelled box more in 3D than the same priors with the ground unknown (the points' rule)."""
     from delis.box_priors import _ious
-    from delis.evaluate.segmentation import match_objects, object_point_sets
-    from delis.io.readers import open_input
-    from delis.pipeline import segment_scan
 
     on, off, gt = [], [], []
-    for root in (object_root, need(KITTI / "object_fov" / "training")):
-        ds = open_input(str(root))
-        for i in range(len(ds)):
-            scan = ds[i]
-            if scan.gt_boxes is None:
-                continue
-            segs = segment_scan(scan)
-            ground = cluster_ground(segs.context, segs.boxes)
-            objs = object_point_sets(scan)
-            for (typ, _, box), r in zip(objs, match_objects(segs.labels, objs)):
-                if typ == "Car" and r["status"] == "found":
-                    k = r["cluster"]
-                    raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
-                    on.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), ground[k:k + 1])[0])
-                    off.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), None)[0])
-                    gt.append(box)
+    for segs, k, box in found_cars(object_root, need(KITTI / "object_fov" / "training")):
+        ground = cluster_ground(segs.context[k:k + 1], segs.boxes[k:k + 1])
+        raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
+        on.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), ground)[0])
+        off.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), None)[0])
+        gt.append(box)
     assert len(gt) >= 15, len(gt)
     i_on, _ = _ious(np.array(on), np.array(gt))
     i_off, _ = _ious(np.array(off), np.array(gt))
