@@ -13,7 +13,8 @@ Per class the table holds (see :func:`delis.boxes.place_boxes` for how each is u
 - ``flip_bands``: lateral bands [y0, y1) in which the labelled objects mostly point against the
   ego car (right-hand traffic: oncoming on the left), chosen as the one threshold y0 that agrees
   with the most (drive-weighted) labels;
-- ``partial``, ``length_axis``, ``one_face_max``, ``ray_offset``, ``bottom``, ``seen_min``: chosen on the matched clusters
+- ``partial``, ``length_axis``, ``one_face_max``, ``ray_offset``, ``bottom``, ``seen_min`` (and
+  ``footprint`` for pedestrians): chosen on the matched clusters
   from a small grid (:data:`GRID`), for the largest share of boxes over KITTI's IoU threshold
   (Car 0.7, Pedestrian and Cyclist 0.5; BEV and 3D counted alike), mean IoU breaking ties;
 - ``vertical`` with ``ground_offset``, ``top_offset`` (and ``min_height`` from :data:`MIN_HEIGHT`
@@ -39,6 +40,7 @@ IOU_THRESHOLD = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
 #: The grid that :func:`fit_priors` searches, per class. What a class's box means limits it: a
 #: car's and a cyclist's box follow the vehicle's own edges (never the viewing ray), and a car's
 #: box is anchored at its visible corner (its points are its surface, not a body inside the box).
+#: Only a pedestrian may get a square footprint: a vehicle's heading shows in its points.
 GRID = {
     "Car": {"partial": (0.6, 0.7, 0.8, 0.9, 1.0),
             "length_axis": (("longer", 0.0), ("ego", 0.4), ("ego", 0.5), ("ego", 0.6)),
@@ -46,7 +48,7 @@ GRID = {
     "Pedestrian": {"partial": (0.7, 0.8, 0.9, 1.0),
                    "length_axis": (("longer", 0.0), ("ego", 0.4), ("ego", 0.5), ("ego", 0.6), ("ray", 0.0)),
                    "ray_offset": (None, 0.0, 0.1, 0.2, 0.3), "bottom": (0.1, 0.15, 0.2, 0.25),
-                   "seen_min": (0.0,)},
+                   "seen_min": (0.0,), "footprint": ("box", "square")},
     "Cyclist": {"partial": (0.7, 0.8, 0.9, 1.0),
                 "length_axis": (("longer", 0.0), ("ego", 0.4), ("ego", 0.5), ("ego", 0.6)),
                 "ray_offset": (None, 0.1, 0.2), "bottom": (0.1, 0.15, 0.2, 0.25), "seen_min": (0.0, 0.3)},
@@ -66,10 +68,16 @@ def _load(path: str) -> dict:
         raise InputError(f"cannot read box priors: {e}", path) from None
     if not isinstance(table, dict) or not isinstance(table.get("classes"), dict):
         raise InputError("box priors: no 'classes' table", path)
+    from .boxes import FOOTPRINTS, VERTICAL
+
     for cls, pr in table["classes"].items():
         size = pr.get("size")
         if not (isinstance(size, list) and len(size) == 3 and all(isinstance(v, (int, float)) and v > 0 for v in size)):
             raise InputError(f"box priors: class {cls} needs a positive size [l, w, h]", path)
+        for key, allowed, default in (("footprint", FOOTPRINTS, "box"), ("vertical", VERTICAL, "points")):
+            if pr.get(key, default) not in allowed:
+                raise InputError(f"box priors: class {cls}'s {key} must be one of {', '.join(allowed)}, "
+                                 f"not {pr[key]!r}", path)
     return table
 
 
@@ -160,9 +168,9 @@ def fit_priors(records, sources: dict | None = None) -> dict:
                 return float((wf * hit).sum() / wf.sum()), float((wf * (i3 + ib) / 2).sum() / wf.sum())
 
             best = None
-            for partial, (axis, one_face), off, bottom, seen in itertools.product(*GRID[cls].values()):
-                trial = dict(pr, partial=partial, length_axis=axis, one_face_max=one_face, ray_offset=off,
-                             bottom=bottom, seen_min=seen, vertical="points")
+            for values in itertools.product(*GRID[cls].values()):
+                trial = dict(pr, vertical="points", **dict(zip(GRID[cls], values)))
+                trial["length_axis"], trial["one_face_max"] = trial["length_axis"]
                 key = score(trial)
                 if best is None or key > best[0]:
                     best = (key, trial)

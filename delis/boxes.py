@@ -182,8 +182,9 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     heading points along +x unless the box centre's lateral position lies in one of the
     ``flip_bands``, where the labels mostly point against the ego car); ``ray_offset`` (None, or
     the box is centred on the visible points' centre pushed this far along the viewing ray: for
-    classes whose box is wider than the body that is seen); ``vertical`` (how the box's bottom
-    and top are found: ``"points"``, the default, from the points alone, as ``bottom`` above says;
+    classes whose box is wider than the body that is seen); ``footprint`` (``"box"``, the
+    default: the size's length and width; ``"square"``: a square of the same area,
+    :func:`footprint`); ``vertical`` (how the box's bottom and top are found: ``"points"``, the default, from the points alone, as ``bottom`` above says;
     ``"ground_top"``: the bottom ``ground_offset`` above the local ground and the top
     ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
     above it; ``"ground_max"``: the same bottom, the higher of the two tops, the one from the
@@ -216,6 +217,8 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     return out
 
 
+#: the footprints a prior's boxes may have (see :func:`footprint`)
+FOOTPRINTS = ("box", "square")
 #: the rules of a prior's ``vertical`` (see :func:`place_boxes`)
 VERTICAL = ("points", "ground_top", "ground_size", "ground_max")
 
@@ -249,7 +252,7 @@ def _vertical(zmin, zmax, ground, pr):
 def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
     """:func:`place_boxes` for clusters of one class (all arrays over those K clusters)."""
     K = len(rect)
-    L, W, H = pr["size"]
+    L, W, H = footprint(pr)
     share = pr["partial"]
     lo, hi = rect[:, [0, 2]], rect[:, [1, 3]]
     ext = hi - lo
@@ -296,6 +299,20 @@ def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
         yaw = _orient(np.arctan2(head[:, 1], head[:, 0]), centre, pr)
     bottom, h = _vertical(zmin, zmax, ground, pr)
     return np.column_stack([centre, bottom + h / 2, dims, h, yaw])
+
+
+def footprint(pr: dict) -> tuple[float, float, float]:
+    """The (l, w, h) a prior's boxes are grown to: its ``size``, or with ``footprint`` ``"square"``
+    a square of the same area (side sqrt(l w)), for a class whose heading the points do not show
+    (a pedestrian's body looks much the same from every side): a square's overlap does not depend
+    on a heading that is wrong as often as right."""
+    L, W, H = pr["size"]
+    rule = pr.get("footprint", "box")
+    if rule == "square":
+        L = W = float(np.sqrt(L * W))
+    elif rule not in FOOTPRINTS:
+        raise ValueError(f"box priors: footprint must be one of {FOOTPRINTS}, not {rule!r}")
+    return L, W, H
 
 
 def _orient(yaw: np.ndarray, centre: np.ndarray, pr: dict) -> np.ndarray:

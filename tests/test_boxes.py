@@ -123,6 +123,12 @@ def test_bundled_priors_load_and_bad_tables_are_refused(tmp_path):
     bad.write_text(json.dumps({"classes": {"Car": {"size": [4, -1, 1]}}}))
     with pytest.raises(InputError, match="positive size"):
         load_priors(bad)
+    bad.write_text(json.dumps({"classes": {"Pedestrian": {"size": [1, 1, 2], "footprint": "round"}}}))
+    with pytest.raises(InputError, match="footprint must be one of box, square"):
+        load_priors(bad)
+    bad.write_text(json.dumps({"classes": {"Car": {"size": [4, 2, 1.5], "vertical": "sky"}}}))
+    with pytest.raises(InputError, match="vertical must be one of"):
+        load_priors(bad)
     bad.write_text("{")
     with pytest.raises(InputError, match=str(bad.name)):
         load_priors(bad)
@@ -210,9 +216,50 @@ def test_fit_priors_chooses_the_ground_rule_where_the_points_start_and_end_at_an
     assert pts_only["vertical"] == "points" and pts_only["train_hit_rate"] < car["train_hit_rate"] - 0.1
 
 
-def found_cars(*roots):
-    """(segments, cluster index, labelled box) of every real car in the labelled frames under
-    these roots whose cluster the default segmentation finds (point IoU >= 0.5)."""
+def test_a_square_footprint_is_the_same_area_whatever_the_heading():
+    from delis.boxes import footprint
+
+    pr = dict(PRIORS["classes"]["Pedestrian"], footprint="square")
+    assert np.allclose(footprint(pr), [np.sqrt(0.48), np.sqrt(0.48), 1.8])
+    assert footprint(PRIORS["classes"]["Pedestrian"]) == (0.8, 0.6, 1.8)
+    rng = np.random.default_rng(5)
+    pts = np.c_[rng.normal([12.0, 3.0], 0.12, (128, 2)), rng.uniform(-1.6, 0.0, 128)]
+    for theta in (0.0, 0.4, 1.1):
+        b = place_boxes(pts[None], np.array([theta]), ["Pedestrian"], {"classes": {"Pedestrian": pr}})[0]
+        assert np.allclose(b[3:5], np.sqrt(0.48))
+    with pytest.raises(ValueError, match="footprint"):
+        footprint(dict(pr, footprint="round"))
+
+
+def test_fit_priors_gives_pedestrians_a_square_where_their_heading_does_not_show():
+    """A body seen from every side looks the same, while the labelled heading is anything: the
+    fitted pedestrian prior takes the square footprint, and hits more boxes than with the rectangle."""
+    from delis.box_priors import _ious
+
+    rng = np.random.default_rng(6)
+    recs = []
+    for i in range(60):
+        c = np.array([rng.uniform(6, 25), rng.uniform(-8, 8)])
+        yaw = rng.uniform(-np.pi, np.pi)
+        pts = np.c_[rng.normal(c, 0.12, (128, 2)), rng.uniform(-1.6, 0.1, 128)]
+        recs.append({"type": "Pedestrian", "drive": f"d{i % 3}", "theta": lshape_headings(pts[None])[0],
+                     "gt_box": np.array([*c, -0.8, 1.0, 0.55, 1.8, yaw]), "raw_points": pts})
+    ped = fit_priors(recs)["classes"]["Pedestrian"]
+    assert ped["footprint"] == "square"
+    pts = np.stack([r["raw_points"] for r in recs])
+    theta = np.array([r["theta"] for r in recs])
+    gt = np.stack([r["gt_box"] for r in recs])
+    hits = {}
+    for rule in ("box", "square"):
+        table = {"classes": {"Pedestrian": dict(ped, footprint=rule)}}
+        boxes = place_boxes(pts, theta, ["Pedestrian"] * len(recs), table)
+        hits[rule] = int((_ious(boxes, gt)[1] >= 0.5).sum())
+    assert hits["square"] > hits["box"] + 5, hits
+
+
+def found_cars(*roots, kind="Car"):
+    """(segments, cluster index, labelled box) of every real object of this kind in the labelled
+    frames under these roots whose cluster the default segmentation finds (point IoU >= 0.5)."""
     from delis.evaluate.segmentation import match_objects, object_point_sets
     from delis.io.readers import open_input
     from delis.pipeline import segment_scan
@@ -226,7 +273,7 @@ def found_cars(*roots):
             segs = segment_scan(scan)
             objs = object_point_sets(scan)
             for (typ, _, box), r in zip(objs, match_objects(segs.labels, objs)):
-                if typ == "Car" and r["status"] == "found":
+                if typ == kind and r["status"] == "found":
                     yield segs, r["cluster"], box
 
 
@@ -264,3 +311,27 @@ def test_boxes_on_the_ground_fit_the_real_cars_better_in_3d(object_root):
     i_off, _ = _ious(np.array(off), np.array(gt))
     assert i_on.mean() > i_off.mean() + 0.02, (i_on.mean(), i_off.mean())
     assert (i_on >= 0.7).sum() > (i_off >= 0.7).sum()
+
+
+def test_square_pedestrian_boxes_fit_the_real_pedestrians_better(object_root):
+    """The real pedestrians of the shared object and object_fov frames whose cluster the default
+    segmentation finds: the bundled prior's square footprint reaches KITTI's BEV IoU 0.5 on more
+    of them than the same prior with the labelled length and width."""
+    from delis.box_priors import _ious
+
+    table = load_priors()
+    ped = table["classes"]["Pedestrian"]
+    assert ped["footprint"] == "square"
+    rect = {"classes": {"Pedestrian": dict(ped, footprint="box")}}
+    sq, box, gt = [], [], []
+    for segs, k, b in found_cars(object_root, need(KITTI / "object_fov" / "training"), kind="Pedestrian"):
+        ground = cluster_ground(segs.context[k:k + 1], segs.boxes[k:k + 1])
+        raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
+        sq.append(fit_named_boxes(raw, fit, ["Pedestrian"], BoxConfig(), ground)[0])
+        box.append(fit_named_boxes(raw, fit, ["Pedestrian"], BoxConfig(priors=rect), ground)[0])
+        gt.append(b)
+    assert len(gt) >= 10, len(gt)
+    _, bev_sq = _ious(np.array(sq), np.array(gt))
+    _, bev_box = _ious(np.array(box), np.array(gt))
+    assert (bev_sq >= 0.5).sum() > (bev_box >= 0.5).sum(), ((bev_sq >= 0.5).sum(), (bev_box >= 0.5).sum())
+    assert bev_sq.mean() > bev_box.mean()
