@@ -257,7 +257,7 @@ def test_fit_priors_gives_pedestrians_a_square_where_their_heading_does_not_show
     assert hits["square"] > hits["box"] + 5, hits
 
 
-def found_cars(*roots, kind="Car"):
+def found_objects(*roots, kind="Car"):
     """(segments, cluster index, labelled box) of every real object of this kind in the labelled
     frames under these roots whose cluster the default segmentation finds (point IoU >= 0.5)."""
     from delis.evaluate.segmentation import match_objects, object_point_sets
@@ -283,7 +283,7 @@ def test_lshape_heading_beats_min_area_on_the_real_object_frames(object_root):
     from delis.evaluate.boxes import pair_figures
 
     fitted, lshape, gt = [], [], []
-    for segs, k, box in found_cars(object_root):
+    for segs, k, box in found_objects(object_root):
         fitted.append(segs.boxes[k])
         lshape.append(lshape_boxes(segs.raw_points[k][None])[0])
         gt.append(box)
@@ -300,7 +300,7 @@ def test_boxes_on_the_ground_fit_the_real_cars_better_in_3d(object_root):
     from delis.box_priors import _ious
 
     on, off, gt = [], [], []
-    for segs, k, box in found_cars(object_root, need(KITTI / "object_fov" / "training")):
+    for segs, k, box in found_objects(object_root, need(KITTI / "object_fov" / "training")):
         ground = cluster_ground(segs.context[k:k + 1], segs.boxes[k:k + 1])
         raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
         on.append(fit_named_boxes(raw, fit, ["Car"], BoxConfig(), ground)[0])
@@ -324,7 +324,7 @@ def test_square_pedestrian_boxes_fit_the_real_pedestrians_better(object_root):
     assert ped["footprint"] == "square"
     rect = {"classes": {"Pedestrian": dict(ped, footprint="box")}}
     sq, box, gt = [], [], []
-    for segs, k, b in found_cars(object_root, need(KITTI / "object_fov" / "training"), kind="Pedestrian"):
+    for segs, k, b in found_objects(object_root, need(KITTI / "object_fov" / "training"), kind="Pedestrian"):
         ground = cluster_ground(segs.context[k:k + 1], segs.boxes[k:k + 1])
         raw, fit = segs.raw_points[k][None], segs.boxes[k][None]
         sq.append(fit_named_boxes(raw, fit, ["Pedestrian"], BoxConfig(), ground)[0])
