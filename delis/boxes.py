@@ -184,9 +184,9 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     the box is centred on the visible points' centre pushed this far along the viewing ray: for
     classes whose box is wider than the body that is seen); ``footprint`` (``"box"``, the
     default: the size's length and width; ``"square"``: a square of the same area,
-    :func:`footprint`); ``vertical`` (how the box's bottom and top are found: ``"points"``, the default, from the points alone, as ``bottom`` above says;
-    ``"ground_top"``: the bottom ``ground_offset`` above the local ground and the top
-    ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
+    :func:`footprint`); ``vertical`` (how the box's bottom and top are found: ``"points"``, the
+    default, from the points alone, as ``bottom`` above says; ``"ground_top"``: the bottom
+    ``ground_offset`` above the local ground and the top ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
     above it; ``"ground_max"``: the same bottom, the higher of the two tops, the one from the
     points and ``min_height`` times the class's height: a near object's roof is seen, a far one's
     falls between two beams). The ground rules need ``ground``; clusters whose ground is NaN keep
