@@ -186,11 +186,11 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     default: the size's length and width; ``"square"``: a square of the same area,
     :func:`footprint`); ``vertical`` (how the box's bottom and top are found: ``"points"``, the
     default, from the points alone, as ``bottom`` above says; ``"ground_top"``: the bottom
-    ``ground_offset`` above the local ground and the top ``top_offset`` above the highest point; ``"ground_size"``: the same bottom, the class's height
-    above it; ``"ground_max"``: the same bottom, the higher of the two tops, the one from the
-    points and ``min_height`` times the class's height: a near object's roof is seen, a far one's
-    falls between two beams). The ground rules need ``ground``; clusters whose ground is NaN keep
-    ``"points"``.
+    ``ground_offset`` above the local ground and the top ``top_offset`` above the highest point;
+    ``"ground_size"``: the same bottom, the class's height above it; ``"ground_max"``: the same
+    bottom, the higher of the two tops, the one from the points and ``min_height`` times the
+    class's height: a near object's roof is seen, a far one's falls between two beams). The
+    ground rules need ``ground``; clusters whose ground is NaN keep ``"points"``.
 
     ground: (K,) the local ground height under each cluster (:func:`cluster_ground`), NaN where
     unknown; None: unknown for all. zlim: (K, 2) the lowest and highest of all each cluster's
