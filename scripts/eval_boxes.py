@@ -69,6 +69,25 @@ def oracle(objects, priors):
     return {k: np.concatenate(v) for k, v in out.items()}, gt, [o["type"] for o in order]
 
 
+def bottom_over_ground(objects) -> dict:
+    """{drive: (found cars, median of the labelled bottom's height over the local ground that
+    delis estimates under the cluster, m)}: where the label sources put a box's bottom."""
+    out = {}
+    for d in sorted({o["drive"] for o in objects}):
+        v = [o["gt_box"][2] - o["gt_box"][5] / 2 - o["ground"] for o in objects
+             if o["drive"] == d and o["type"] == "Car" and np.isfinite(o.get("ground", np.nan))]
+        if v:
+            out[d] = (len(v), round(float(np.median(v)), 3))
+    return out
+
+
+def format_bottom_over_ground(table: dict) -> str:
+    lines = ["Labelled car bottoms over the local ground under their cluster (found cars; the raw drive's "
+             "boxes are tracklets, the others object labels):\n", "| drive | cars | median, m |", "|---|---:|---:|"]
+    lines += [f"| {d} | {n} | {m:+.3f} |" for d, (n, m) in table.items()]
+    return "\n".join(lines)
+
+
 def detections(frames, priors, misc_bias=None, given=None, shape=True):
     """Per frame: class names, class probabilities, v0 and L-shape boxes (bundled classifier, as
     `delis run` classifies: with the shape model unless ``shape`` is False; or given =
@@ -163,6 +182,8 @@ def main():
         t = box_table(b, gt, cls)
         report["oracle"][m] = t
         print(format_box_table(t, f"**{m}**") + "\n")
+    report["bottom_over_ground"] = bottom_over_ground(objects)
+    print(format_bottom_over_ground(report["bottom_over_ground"]) + "\n")
 
     oof_frames = None
     if a.records:
