@@ -7,7 +7,8 @@
    the class taken from the label. Methods: ``min-area`` (the smallest rectangle, as fitted),
    ``v0 completion`` (the previous default: min-area + ``geometry.complete_boxes``), ``lshape``
    (delis.boxes: L-shape heading + learned priors). The priors of each drive's objects are fitted
-   on the other drives only.
+   on the other drives only. Then, per drive, where its labels put a car's bottom over the local
+   ground under the cluster (the raw drive's tracklets and the object labels differ).
 2. **Detection** with the bundled classifier (the defaults of ``delis run``, shape model included
    unless --no-shape; it saw every drive, so only the out-of-fold rows hold out both): KITTI AP (2D, AOS,
    BEV, 3D; R11 and R40; standard and loose IoU sets, :mod:`delis.evaluate.kitti_ap`) with v0
