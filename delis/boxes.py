@@ -252,7 +252,7 @@ def _vertical(zmin, zmax, ground, pr):
 def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
     """:func:`place_boxes` for clusters of one class (all arrays over those K clusters)."""
     K = len(rect)
-    L, W, H = footprint(pr)
+    L, W, _ = footprint(pr)
     share = pr["partial"]
     lo, hi = rect[:, [0, 2]], rect[:, [1, 3]]
     ext = hi - lo
