@@ -3,6 +3,7 @@
     python scripts/eval_real.py                       # the README's figures (~10-25 min on 2 shared cores)
     python scripts/eval_real.py --epochs 4 --folds 2011_09_26_drive_0001   # a quick look at one fold
     python scripts/eval_real.py --ablation            # what each training source adds (4 groups of drives)
+    python scripts/eval_real.py --train-drives 3      # the learning curve: each fold trains on 3 other drives
 
 Folds (one per raw drive, so that no street is seen in training and test alike):
   * KITTI object frames (object/training, object_fov/training), grouped by the raw drive their
@@ -68,6 +69,7 @@ import json
 import os
 import sys
 import time
+import zlib
 from collections import defaultdict
 from pathlib import Path
 
@@ -287,6 +289,31 @@ def scan_sets(d: dict, rng: np.random.Generator, max_background: int, group: str
     return seg, crops
 
 
+def kept_out(real: list[dict], group, args, tries: int = 100) -> set[str]:
+    """The folds whose real scans a held-out group's models do not train on: the group itself, and
+    with ``--train-drives K`` all but K of the other folds, drawn at random among the draws whose
+    scans label every class (seeded by the group's names and ``--seed``, so that the PointNet and
+    the shape model of a group see the same drives; the trees need every class)."""
+    held = set(group)
+    others = sorted({d["fold"] for d in real} - held)
+    if not args.train_drives or args.train_drives >= len(others):
+        return held
+    labelled = defaultdict(set)
+    for d in real:
+        if "labels_label" in d:
+            labelled[d["fold"]].update(np.asarray(d["labels_label"])[np.asarray(d["labels_label"]) >= 0].tolist())
+            labelled[d["fold"]].update(np.asarray(d["crop_class"]).tolist())
+    every = set().union(*labelled.values()) if labelled else set()
+    rng = np.random.default_rng([args.seed, *(zlib.crc32(f.encode()) for f in sorted(held))])
+    for _ in range(tries):
+        keep = set(rng.choice(others, args.train_drives, replace=False).tolist())
+        if set().union(*(labelled[f] for f in keep)) >= every:
+            break
+    else:
+        raise SystemExit(f"no {args.train_drives} of the drives beside {sorted(held)} label every class")
+    return held | (set(others) - keep)
+
+
 def training_set(real: list[dict], sim: list[dict], hold_out: set[str], sources: set[str], thesis, args):
     from delis.model.data import ClusterSet
 
@@ -315,7 +342,8 @@ def recipe(args) -> dict:
     return {"width": args.width, "tnet_width": args.tnet_width, "epochs": args.epochs, "patience": args.patience,
             "seed": args.seed, "max_background": args.max_background, "sim_background": args.sim_background,
             "context": N_CONTEXT if args.context else 0, "sim_scenes": args.sim_scenes,
-            **({"hard_repeat": args.hard_repeat} if args.hard_repeat != 1 else {})}
+            **({"hard_repeat": args.hard_repeat} if args.hard_repeat != 1 else {}),
+            **({"train_drives": args.train_drives} if args.train_drives else {})}
 
 
 def train_fold(train, args, context: bool):
@@ -359,7 +387,10 @@ def per_fold_group(real, args, pdir: Path, fit) -> dict[str, np.ndarray]:
     pdir.mkdir(parents=True, exist_ok=True)
     out = {}
     for gi, group in enumerate(fold_groups(folds, args.group_folds)):
-        f = pdir / f"group{gi}_{'+'.join(group)}.npz"
+        name = f"group{gi}_{'+'.join(group)}"
+        if args.train_drives:  # the drawn training drives are part of the key
+            name += "_" + hashlib.sha1(",".join(sorted(kept_out(real, group, args))).encode()).hexdigest()[:8]
+        f = pdir / f"{name}.npz"
         if f.exists():
             with np.load(f, allow_pickle=False) as z:
                 out.update({k: z[k] for k in z.files})
@@ -377,7 +408,7 @@ def run_lodo(real, sim, thesis, sources: set[str], args, pred_cache: Path, tag: 
 
     def fit(group):
         t = time.time()
-        train = training_set(real, sim, set(group), sources, thesis, args)
+        train = training_set(real, sim, kept_out(real, group, args), sources, thesis, args)
         model, hist = train_fold(train, args, args.context)
         log(f"{tag}: fold {'+'.join(group)}: trained on {len(train)} objects {train.class_counts()} "
             f"({hist['epochs_run']} epochs, best {hist['best_epoch'] + 1}) in {time.time() - t:.0f} s")
@@ -435,12 +466,15 @@ def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
     from delis.model.data import CLASSES
     from delis.model.shape import SHAPE_FEATURES, SHAPE_PARAMS, train_shape_model
 
-    key = hashlib.sha1(json.dumps({"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
-                                   "stage": args.stage_key, "crops": True}, sort_keys=True).encode()).hexdigest()[:10]
+    spec = {"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
+            "stage": args.stage_key, "crops": True}
+    if args.train_drives:
+        spec["train_drives"] = args.train_drives
+    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
         t = time.time()
-        X, y = shape_training(real, set(group))
+        X, y = shape_training(real, kept_out(real, group, args))
         model = train_shape_model(X, y, CLASSES, seed=args.seed)
         log(f"shape: fold {'+'.join(group)}: trained on {model.meta['trained_on']} in {time.time() - t:.0f} s")
         return {f"{d['source']}/{d['frame']}": model.predict_proba(scan_shape_features(d))
@@ -783,7 +817,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cache", default=str(CACHE / "cache"),
                     help="per-scan and per-fold cache (outside the repo)")
-    ap.add_argument("--out", default=str(CACHE), help="folder of oof_clusters.npz and report.json")
+    ap.add_argument("--out", default=None, help="folder of oof_clusters.npz and report.json (default: "
+                                                "~/.cache/delis/eval_real, or its train_drives_K/ with --train-drives K, "
+                                                "so that a learning-curve run keeps the main records)")
     ap.add_argument("--sim-dir", default=str(CACHE / "sim"), help="simulated scenes (made if missing)")
     ap.add_argument("--sim-scenes", type=int, default=30)
     ap.add_argument("--sim-seed", type=int, default=100)
@@ -806,6 +842,9 @@ def main(argv=None) -> int:
     ap.add_argument("--folds", default="", help="only these folds (comma list; for quick looks)")
     ap.add_argument("--group-folds", type=int, default=0,
                     help="train one model per group of this many groups of whole drives instead of per drive")
+    ap.add_argument("--train-drives", type=int, default=0,
+                    help="train each fold on this many of the other folds' drives only, drawn at random (the "
+                         "learning curve; 0: all of them)")
     ap.add_argument("--no-shape", dest="shape", action="store_false",
                     help="leave out the shape model (its tables and the combined ones)")
     ap.add_argument("--ablation", action="store_true",
@@ -832,7 +871,7 @@ def main(argv=None) -> int:
     sources = set(args.sources.split(","))
     if thesis is None:
         sources.discard("thesis")
-    out = Path(args.out)
+    out = Path(args.out) if args.out else CACHE / (f"train_drives_{args.train_drives}" if args.train_drives else "")
     out.mkdir(parents=True, exist_ok=True)
     if args.ablation:
         return ablation(real, sim, thesis, args, cache, out, t0)
