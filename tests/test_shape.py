@@ -74,6 +74,45 @@ def test_shape_features_of_a_box_of_points():
     assert np.array_equal(g[rest], f[0, rest])
 
 
+def test_cluster_file_features_keep_shape_and_leave_the_scan_out():
+    from delis.model.shape import SCAN_FEATURES, cluster_file_features
+
+    rng = np.random.default_rng(1)
+    car = rng.uniform([-2, -0.8, -0.75], [2, 0.8, 0.75], (128, 3))  # re-centred, as the thesis's cars are
+    person = rng.uniform([-0.3, -0.3, -0.85], [0.3, 0.3, 0.85], (128, 3)) + [12, 4, -0.9]
+    X = cluster_file_features([car.astype(np.float32), person])
+    assert X.shape == (2, len(SHAPE_FEATURES))
+    scan = [SHAPE_FEATURES.index(c) for c in SCAN_FEATURES]
+    assert np.isnan(X[:, scan]).all()
+    own = np.setdiff1d(np.arange(len(SHAPE_FEATURES)), scan)
+    assert np.isfinite(X[:, own]).all()
+    v = [dict(zip(SHAPE_FEATURES, row)) for row in X]
+    assert v[0]["length"] == pytest.approx(4, abs=0.1) and v[0]["height"] == pytest.approx(1.5, abs=0.05)
+    assert v[1]["length"] < 0.9 and v[1]["height"] == pytest.approx(1.7, abs=0.05)
+    # where it sits does not matter, only its shape
+    moved = cluster_file_features([car + [15, -3, 0.4], person])
+    assert np.allclose(moved[:, own], X[:, own])
+    assert cluster_file_features([]).shape == (0, len(SHAPE_FEATURES))
+
+
+def test_sample_weights_move_the_trees():
+    from delis.model.shape import train_shape_model
+
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(400, len(SHAPE_FEATURES)))
+    y = rng.integers(0, 4, 400)
+    X[:100] = 5.0  # one region holding the four classes
+    y[:100] = np.repeat([0, 1, 2, 3], 25)
+    w = np.ones(400)
+    w[:100] = np.where(y[:100] == 1, 1.0, 0.05)  # there, the Pedestrian rows weigh most
+    plain = train_shape_model(X, y, ["Car", "Pedestrian", "Cyclist", "Misc"])
+    weighted = train_shape_model(X, y, ["Car", "Pedestrian", "Cyclist", "Misc"], sample_weight=w)
+    p0, p1 = plain.predict_proba(X[:1]), weighted.predict_proba(X[:1])
+    assert p1[0, 1] > 0.6 > p0[0, 1]
+    with pytest.raises(ValueError, match="sample_weight"):
+        train_shape_model(X, y, ["Car", "Pedestrian", "Cyclist", "Misc"], sample_weight=w[:10])
+
+
 def test_combine_is_the_normalised_geometric_mean():
     a = np.array([[0.7, 0.1, 0.1, 0.1], [0.25, 0.25, 0.25, 0.25]])
     b = np.array([[0.1, 0.1, 0.1, 0.7], [0.4, 0.2, 0.2, 0.2]])
@@ -108,6 +147,9 @@ def test_the_bundled_shape_model_loads_and_says_what_it_was_trained_on():
     assert BUNDLED_SHAPE_MODEL.stat().st_size < 2_000_000
     assert m.meta["command"].startswith("python scripts/train_shape.py")
     assert min(m.meta["trained_on"].values()) >= 15 and m.meta["misc_logit_bias"] == 0.0
+    # the thesis's Car, Pedestrian and Cyclist clusters train it too, at a quarter weight
+    th = m.meta["thesis_clusters"]
+    assert th["classes"] == ["Car", "Pedestrian", "Cyclist"] and th["weight"] == 0.25 and th["count"] == 1536
 
 
 def test_detect_combines_the_pointnet_and_the_shape_model(object_root, tmp_path):

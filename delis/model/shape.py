@@ -2,8 +2,9 @@
 
 The PointNet sees a cluster's 128 points; this second classifier sees a few numbers about it
 (its box, how its points spread and stack, where it stands in the scan) and was trained on the
-real segments and the ground-truth crops of the labelled real scans (no thesis clusters or
-simulated scenes: those have no scan context). The two err differently: on held-out real drives
+real segments and the ground-truth crops of the labelled real scans, and on the DELIS thesis's
+Car, Pedestrian and Cyclist clusters at a quarter of the weight, with what needs a scan missing
+(:func:`cluster_file_features`; no simulated scenes). The two err differently: on held-out real drives
 the PointNet finds more objects, the trees take far fewer background segments for one.
 :func:`combine` takes their geometric mean, weighted by range (:func:`pointnet_weights`: the
 PointNet weighs more near the sensor, where a cluster has the points to show its shape), and
@@ -202,16 +203,47 @@ SHAPE_PARAMS = {"max_iter": 300, "learning_rate": 0.05, "max_leaf_nodes": 15, "l
                 "early_stopping": False}
 
 
-def train_shape_model(X: np.ndarray, y: np.ndarray, classes, seed: int = 0, meta: dict | None = None) -> ShapeModel:
+#: The columns of :func:`shape_features` that need the scan a cluster was cut from: its context,
+#: its height in the sensor's frame and its point count.
+SCAN_FEATURES: tuple[str, ...] = ("bottom_z", "log_points", "occluded", "bottom_above_ground", "rings",
+                                  "azimuth_span", "range", "centroid_z")
+
+
+def cluster_file_features(points: list) -> np.ndarray:
+    """(K, len(SHAPE_FEATURES)) features of pre-cut clusters (K arrays (n_i, 3), metres), such as
+    the DELIS thesis's: resampled and boxed as the pipeline does its segments, with the
+    :data:`SCAN_FEATURES` NaN (missing, which the trees handle). Such a file has no scan, its
+    clusters are fixed-size draws (128 points), and many are re-centred on the origin, so only
+    what the points show of their size and shape is known."""
+    from ..clusters import build_segments
+    from ..sample import SampleConfig
+
+    if not len(points):
+        return np.zeros((0, len(SHAPE_FEATURES)))
+    pts = np.concatenate([np.asarray(p, np.float64)[:, :3] for p in points])
+    lab = np.repeat(np.arange(len(points)), [len(p) for p in points])
+    segs = build_segments(pts, lab, SampleConfig(), seed=0)
+    X = shape_features(segs.boxes, segs.n_points, None, segs.centroids, segs.raw_points)
+    X[:, [SHAPE_FEATURES.index(c) for c in SCAN_FEATURES]] = np.nan
+    return X
+
+
+def train_shape_model(X: np.ndarray, y: np.ndarray, classes, seed: int = 0, meta: dict | None = None,
+                      sample_weight: np.ndarray | None = None) -> ShapeModel:
     """Fit the trees (:data:`SHAPE_PARAMS`, scikit-learn) on features X (n, F) and class ids y (n,)
-    (indices into ``classes``; every class must occur) and export them."""
+    (indices into ``classes``; every class must occur), each row weighing ``sample_weight`` (n,)
+    (None: 1), and export them."""
     import sklearn
     from sklearn.ensemble import HistGradientBoostingClassifier
 
     y = np.asarray(y, np.int64)
     if set(np.unique(y)) != set(range(len(classes))):
         raise ValueError(f"training labels must cover every class of {list(classes)}")
-    clf = HistGradientBoostingClassifier(**SHAPE_PARAMS, random_state=seed).fit(np.asarray(X, np.float64), y)
+    w = None if sample_weight is None else np.asarray(sample_weight, np.float64)
+    if w is not None and w.shape != y.shape:
+        raise ValueError(f"sample_weight has shape {w.shape}, the labels {y.shape}")
+    clf = HistGradientBoostingClassifier(**SHAPE_PARAMS, random_state=seed).fit(np.asarray(X, np.float64), y,
+                                                                              sample_weight=w)
     counts = np.bincount(y, minlength=len(classes))
     m = {"classes": list(classes), "params": SHAPE_PARAMS, "seed": seed, "sklearn": sklearn.__version__,
          "trained_on": {c: int(n) for c, n in zip(classes, counts)}} | dict(meta or {})
