@@ -18,7 +18,8 @@ augmentation), the thesis training clusters and simulated scenes, with one fixed
 fold's own training objects), and classifies the held-out drive's segments (the default
 segmentation, the full pipeline: ground, crop, segment, clusters, context, classifier). Each fold
 also trains the shape model (:mod:`delis.model.shape`, gradient-boosted trees) on the other folds'
-real segments; the tables come for the PointNet and shape model combined (what ``delis run``
+real segments and crops and the thesis's Car, Pedestrian and Cyclist clusters (a quarter weight,
+:func:`thesis_shape_rows`); the tables come for the PointNet and shape model combined (what ``delis run``
 does) and for the PointNet alone.
 
 Reported (objects of >= --min-points points within 40 m, per class and range band):
@@ -440,11 +441,37 @@ def crop_shape_features(d: dict) -> np.ndarray:
     return shape_features(segs.boxes, segs.n_points, d["crop_context"], segs.centroids, segs.raw_points)
 
 
-def shape_training(real: list[dict], hold_out: set[str], crops: bool = True):
-    """Features and labels of the real scans outside ``hold_out`` that train the shape model:
-    their object and background segments (:mod:`delis.model.labelling`), every one of them, and
-    with ``crops`` their ground-truth crops (the labelled objects whole, as augmentation: about
-    one crop per object segment, and the objects the segmentation splits or merges)."""
+#: The thesis clusters of these classes also train the shape model (:func:`thesis_shape_rows`),
+#: each weighing THESIS_SHAPE_WEIGHT against a real segment or crop. They are real KITTI objects, but
+#: fixed 128-point draws of nearer, fuller views, without a scan (their context, height above the
+#: sensor and point count are missing); the trees would otherwise see 15-40 real pedestrians a fold.
+#: The thesis's Misc is left out: it holds vans and trucks, not background, and taught the trees that
+#: a tall car is Misc (KITTI counts neither answer for a van). Chosen among four variants on these
+#: folds (README, "Real scans, leave one drive out").
+THESIS_SHAPE_CLASSES = ("Car", "Pedestrian", "Cyclist")
+THESIS_SHAPE_WEIGHT = 0.25
+
+
+def thesis_shape_rows(thesis):
+    """(X, y, w) of the thesis clusters that train the shape model (:data:`THESIS_SHAPE_CLASSES`),
+    or None without them."""
+    from delis.model.data import CLASSES
+    from delis.model.shape import cluster_file_features
+
+    if thesis is None:
+        return None
+    keep = np.isin(thesis.labels, [CLASSES.index(c) for c in THESIS_SHAPE_CLASSES])
+    X = cluster_file_features([p for p, k in zip(thesis.points, keep) if k])
+    y = np.asarray(thesis.labels, np.int64)[keep]
+    return X, y, np.full(len(y), THESIS_SHAPE_WEIGHT)
+
+
+def shape_training(real: list[dict], hold_out: set[str], crops: bool = True, extra=None):
+    """Features, labels and weights (X, y, w) of what trains the shape model: the object and
+    background segments of the real scans outside ``hold_out`` (:mod:`delis.model.labelling`),
+    every one of them, with ``crops`` their ground-truth crops (the labelled objects whole, as
+    augmentation: about one crop per object segment, and the objects the segmentation splits or
+    merges), each of weight 1, and the rows ``extra`` (X, y, w) (:func:`thesis_shape_rows`)."""
     from delis.model.labelling import BACKGROUND, OBJECT
 
     X, y = [], []
@@ -457,25 +484,32 @@ def shape_training(real: list[dict], hold_out: set[str], crops: bool = True):
         if crops and len(d["crop_class"]):
             X.append(crop_shape_features(d))
             y.append(d["crop_class"].astype(np.int64))
-    return np.concatenate(X), np.concatenate(y)
+    w = [np.ones(sum(len(v) for v in y))]
+    if extra is not None:
+        X.append(extra[0]), y.append(extra[1]), w.append(extra[2])
+    return np.concatenate(X), np.concatenate(y), np.concatenate(w)
 
 
-def run_shape_lodo(real, args, pred_cache: Path) -> dict[str, np.ndarray]:
+def run_shape_lodo(real, args, pred_cache: Path, thesis=None) -> dict[str, np.ndarray]:
     """{(source/frame): shape-model probabilities} for every real scan, each from trees trained on
-    the real segments of the other folds (the fold groups of :func:`run_lodo`)."""
+    the real segments of the other folds (the fold groups of :func:`run_lodo`) and the thesis
+    clusters (:func:`thesis_shape_rows`; None: without)."""
     from delis.model.data import CLASSES
     from delis.model.shape import SHAPE_FEATURES, SHAPE_PARAMS, train_shape_model
 
+    extra = thesis_shape_rows(thesis)
     spec = {"p": SHAPE_PARAMS, "f": SHAPE_FEATURES, "g": args.group_folds, "seed": args.seed,
             "stage": args.stage_key, "crops": True}
     if args.train_drives:
         spec["train_drives"] = args.train_drives
+    if extra is not None:
+        spec["thesis"] = [THESIS_SHAPE_CLASSES, THESIS_SHAPE_WEIGHT]
     key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
         t = time.time()
-        X, y = shape_training(real, kept_out(real, group, args))
-        model = train_shape_model(X, y, CLASSES, seed=args.seed)
+        X, y, w = shape_training(real, kept_out(real, group, args), extra=extra)
+        model = train_shape_model(X, y, CLASSES, seed=args.seed, sample_weight=w)
         log(f"shape: fold {'+'.join(group)}: trained on {model.meta['trained_on']} in {time.time() - t:.0f} s")
         return {f"{d['source']}/{d['frame']}": model.predict_proba(scan_shape_features(d))
                 for d in real if d["fold"] in group}
@@ -885,7 +919,7 @@ def main(argv=None) -> int:
     if args.shape:
         from delis.model.shape import combine
 
-        shape = run_shape_lodo(real, args, cache / "pred")
+        shape = run_shape_lodo(real, args, cache / "pred", thesis if "thesis" in sources else None)
         both, chosen_w, overall_w, weights = nested_weights(real, probs, shape, args)
         report["weights"] = {"per_fold": chosen_w, "all_folds": overall_w, "grid": WEIGHT_GRID,
                              "near_range": NEAR_RANGE}

@@ -4,9 +4,11 @@
 
 The real scans, their segments and labels are those of scripts/eval_real.py (the same cache):
 the KITTI object frames, every --raw-step-th scan of the raw drive and the SemanticKITTI frames
-in ../shared/kitti. Every object and background segment, and every ground-truth crop, trains the trees
-(delis.model.shape.SHAPE_PARAMS, the recipe that each fold of eval_real.py trains and is
-measured with); the model is exported to plain arrays, so inference needs no scikit-learn.
+in ../shared/kitti. Every object and background segment, and every ground-truth crop, trains the trees,
+with the DELIS thesis's Car, Pedestrian and Cyclist training clusters at a quarter of the weight
+(eval_real.thesis_shape_rows; delis.model.shape.SHAPE_PARAMS: the recipe that each fold of
+eval_real.py trains and is measured with); the model is exported to plain arrays, so inference
+needs no scikit-learn.
 
 The PointNet's weight in the combination, by range (meta ``pointnet_weight``,
 delis.model.shape.pointnet_weights), is the one scripts/eval_real.py chose on every fold by its
@@ -51,13 +53,21 @@ def main(argv=None) -> int:
     pcfg = PipelineConfig()
     key = ER.stage_key(pcfg)
     real = ER.load_prepared(ER.real_scans(a.raw_step), Path(a.cache) / key / "real", pcfg, a.min_points, "real")
-    X, y = ER.shape_training(real, set())
+    thesis_file = ER.THESIS / "train.npz"
+    if not thesis_file.exists():
+        raise SystemExit(f"{thesis_file} missing: the bundled trees train on the thesis clusters too")
+    from delis.model.data import load_cluster_file
+
+    X, y, w = ER.shape_training(real, set(), extra=ER.thesis_shape_rows(load_cluster_file(thesis_file)))
     meta = {"command": "python scripts/train_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "scans": len(real), "folds": sorted({d["fold"] for d in real}), "stage_key": key,
             "misc_logit_bias": 0.0,
+            "thesis_clusters": {"file": str(thesis_file.relative_to(ER.SHARED.parent)),
+                                "classes": list(ER.THESIS_SHAPE_CLASSES), "weight": ER.THESIS_SHAPE_WEIGHT,
+                                "count": int((w != 1).sum())},
             "pointnet_weight": {"near": float(a.pointnet_weight[0]), "far": float(a.pointnet_weight[1]),
                                 "near_range": ER.NEAR_RANGE}}
-    model = train_shape_model(X, y, CLASSES, seed=a.seed, meta=meta)
+    model = train_shape_model(X, y, CLASSES, seed=a.seed, meta=meta, sample_weight=w)
     model.save(a.out)
     ER.log(f"shape model: {len(real)} scans, {model.meta['trained_on']}, {len(model.arrays['roots'])} trees, "
            f"{len(model.arrays['feature'])} nodes -> {a.out} ({time.time() - t0:.0f} s)")
