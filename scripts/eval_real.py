@@ -428,17 +428,10 @@ def scan_shape_features(d: dict) -> np.ndarray:
 def crop_shape_features(d: dict) -> np.ndarray:
     """(M, F) shape-model features of a prepared scan's ground-truth crops (their points inside
     each labelled box, ground removed, with their scan context), resampled and boxed as the
-    pipeline does its segments (:func:`delis.clusters.build_segments`)."""
-    from delis.clusters import build_segments
-    from delis.model.shape import SHAPE_FEATURES, shape_features
-    from delis.pipeline import PipelineConfig
+    pipeline does its segments (:func:`delis.model.shape.point_set_features`)."""
+    from delis.model.shape import point_set_features
 
-    sizes = np.diff(d["crop_offsets"])
-    if not len(sizes):
-        return np.zeros((0, len(SHAPE_FEATURES)))
-    pcfg = PipelineConfig()
-    segs = build_segments(d["crop_points"], np.repeat(np.arange(len(sizes)), sizes), pcfg.sample, seed=pcfg.seed)
-    return shape_features(segs.boxes, segs.n_points, d["crop_context"], segs.centroids, segs.raw_points)
+    return point_set_features(d["crop_points"], np.diff(d["crop_offsets"]), d["crop_context"])
 
 
 #: The thesis clusters of these classes also train the shape model (:func:`thesis_shape_rows`),

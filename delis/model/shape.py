@@ -209,21 +209,33 @@ SCAN_FEATURES: tuple[str, ...] = ("bottom_z", "log_points", "occluded", "bottom_
                                   "azimuth_span", "range", "centroid_z")
 
 
+def point_set_features(points: np.ndarray, sizes: np.ndarray, context: np.ndarray | None) -> np.ndarray:
+    """(K, len(SHAPE_FEATURES)) features of K point sets that are not the pipeline's segments
+    (ground-truth crops, pre-cut clusters): ``points`` (N, 3) metres, cut into consecutive sets of
+    ``sizes`` (K,) points, resampled and boxed as the pipeline does its segments
+    (:func:`delis.clusters.build_segments` with the default :class:`delis.pipeline.PipelineConfig`);
+    context: (K, N_CONTEXT) theirs, None: missing."""
+    from ..clusters import build_segments
+    from ..pipeline import PipelineConfig
+
+    sizes = np.asarray(sizes, np.int64)
+    if not len(sizes):
+        return np.zeros((0, len(SHAPE_FEATURES)))
+    pcfg = PipelineConfig()
+    segs = build_segments(points, np.repeat(np.arange(len(sizes)), sizes), pcfg.sample, seed=pcfg.seed)
+    return shape_features(segs.boxes, segs.n_points, context, segs.centroids, segs.raw_points)
+
+
 def cluster_file_features(points: list) -> np.ndarray:
     """(K, len(SHAPE_FEATURES)) features of pre-cut clusters (K arrays (n_i, 3), metres), such as
-    the DELIS thesis's: resampled and boxed as the pipeline does its segments, with the
-    :data:`SCAN_FEATURES` NaN (missing, which the trees handle). Such a file has no scan, its
-    clusters are fixed-size draws (128 points), and many are re-centred on the origin, so only
-    what the points show of their size and shape is known."""
-    from ..clusters import build_segments
-    from ..sample import SampleConfig
-
+    the DELIS thesis's (:func:`point_set_features`), with the :data:`SCAN_FEATURES` NaN (missing,
+    which the trees handle). Such a file has no scan, its clusters are fixed-size draws (128
+    points), and many are re-centred on the origin, so only what the points show of their size
+    and shape is known."""
     if not len(points):
         return np.zeros((0, len(SHAPE_FEATURES)))
     pts = np.concatenate([np.asarray(p, np.float64)[:, :3] for p in points])
-    lab = np.repeat(np.arange(len(points)), [len(p) for p in points])
-    segs = build_segments(pts, lab, SampleConfig(), seed=0)
-    X = shape_features(segs.boxes, segs.n_points, None, segs.centroids, segs.raw_points)
+    X = point_set_features(pts, [len(p) for p in points], None)
     X[:, [SHAPE_FEATURES.index(c) for c in SCAN_FEATURES]] = np.nan
     return X
 
