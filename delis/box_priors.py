@@ -13,6 +13,10 @@ Per class the table holds (see :func:`delis.boxes.place_boxes` for how each is u
 - ``flip_bands``: lateral bands [y0, y1) in which the labelled objects mostly point against the
   ego car (right-hand traffic: oncoming on the left), chosen as the one threshold y0 that agrees
   with the most (drive-weighted) labels;
+- ``roof_min_seen``, ``roof_margin`` (where they beat the lateral rule alone on the found
+  clusters' front-or-back agreement with the labels, drive-weighted; :data:`ROOF_GRID`): the front
+  from the shape, :func:`delis.boxes.roof_front`; ``train_front_lateral`` and ``train_front``
+  record that agreement without and with it;
 - ``partial``, ``length_axis``, ``one_face_max``, ``ray_offset``, ``bottom``, ``seen_min`` (and
   ``footprint`` for pedestrians): chosen on the matched clusters
   from a small grid (:data:`GRID`), for the largest share of boxes over KITTI's IoU threshold
@@ -55,6 +59,10 @@ GRID = {
 }
 
 
+#: the front-or-back rule from the shape (:func:`delis.boxes.roof_front`) that :func:`fit_priors`
+#: tries against the lateral rule alone: every ``roof_min_seen`` x ``roof_margin`` (metres)
+ROOF_GRID = {"roof_min_seen": (0.5, 0.7, 0.9), "roof_margin": (0.0, 0.1, 0.2, 0.3)}
+
 #: the ``min_height`` shares of the class's height that the ``ground_max`` rule tries
 MIN_HEIGHT = (0.8, 0.9, 1.0)
 
@@ -78,6 +86,11 @@ def _load(path: str) -> dict:
             if pr.get(key, default) not in allowed:
                 raise InputError(f"box priors: class {cls}'s {key} must be one of {', '.join(allowed)}, "
                                  f"not {pr[key]!r}", path)
+        margin, seen = pr.get("roof_margin"), pr.get("roof_min_seen", 0.0)
+        if margin is not None and not (isinstance(margin, (int, float)) and margin >= 0
+                                       and isinstance(seen, (int, float)) and 0 <= seen <= 1):
+            raise InputError(f"box priors: class {cls}'s roof_margin must be >= 0 metres and its "
+                             f"roof_min_seen in [0, 1], not {margin!r} and {seen!r}", path)
     return table
 
 
@@ -189,6 +202,19 @@ def fit_priors(records, sources: dict | None = None) -> dict:
                             best = (key, trial)
             pr = best[1]
             pr["train_hit_rate"], pr["train_mean_iou"] = round(best[0][0], 3), round(best[0][1], 3)
+
+            def front_agree(trial):
+                boxes = place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}}, ground, zl)
+                return float((wf * (np.cos(boxes[:, 6] - gtf[:, 6]) > 0)).sum() / wf.sum())
+
+            agree = front_agree(pr)
+            pr["train_front_lateral"] = round(agree, 3)
+            for seen, margin in itertools.product(*ROOF_GRID.values()):
+                trial = dict(pr, roof_min_seen=seen, roof_margin=margin)
+                a = front_agree(trial)
+                if a > agree + 1e-9:
+                    agree, pr = a, trial
+            pr["train_front"] = round(agree, 3)
             pr["n_matched"] = len(found)
         else:
             pr.update(partial=1.0, length_axis="longer", one_face_max=0.0, ray_offset=None, bottom=0.0)

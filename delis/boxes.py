@@ -180,7 +180,8 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     the length is taken as seen from one face and its length goes along the rectangle axis nearer
     the ego heading; ``"ray"``: the length along the viewing ray); ``heading`` (``"ego"``: the
     heading points along +x unless the box centre's lateral position lies in one of the
-    ``flip_bands``, where the labels mostly point against the ego car); ``ray_offset`` (None, or
+    ``flip_bands``, where the labels mostly point against the ego car; where the prior has a
+    ``roof_margin``, a cluster's shape overrules that, :func:`roof_front`); ``ray_offset`` (None, or
     the box is centred on the visible points' centre pushed this far along the viewing ray: for
     classes whose box is wider than the body that is seen); ``footprint`` (``"box"``, the
     default: the size's length and width; ``"square"``: a square of the same area,
@@ -213,7 +214,7 @@ def place_boxes(points: np.ndarray, theta: np.ndarray, classes, priors: dict | N
     for cls, pr in table["classes"].items():
         m = classes == cls
         if m.any():
-            out[m] = _place(rect[m], theta[m], zmin[m], zmax[m], p[m, :, :2].mean(1), pr, g[m])
+            out[m] = _place(rect[m], theta[m], zmin[m], zmax[m], p[m], pr, g[m])
     return out
 
 
@@ -249,9 +250,10 @@ def _vertical(zmin, zmax, ground, pr):
     return np.where(ok, gb, bottom), np.where(ok, gh, h)
 
 
-def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
-    """:func:`place_boxes` for clusters of one class (all arrays over those K clusters)."""
+def _place(rect, theta, zmin, zmax, pts, pr, ground) -> np.ndarray:
+    """:func:`place_boxes` for clusters of one class (all arrays over those K clusters; pts (K, P, 3))."""
     K = len(rect)
+    centre_pts = pts[:, :, :2].mean(1)
     L, W, _ = footprint(pr)
     share = pr["partial"]
     lo, hi = rect[:, [0, 2]], rect[:, [1, 3]]
@@ -297,6 +299,8 @@ def _place(rect, theta, zmin, zmax, centre_pts, pr, ground) -> np.ndarray:
         dims = np.where((i_len == 0)[:, None], d, d[:, ::-1])
         head = axes[np.arange(K), i_len]
         yaw = _orient(np.arctan2(head[:, 1], head[:, 0]), centre, pr)
+        cue = roof_front(pts, head, (lo + hi)[np.arange(K), i_len] / 2, ext[np.arange(K), i_len] / L, pr)
+        yaw = np.where(cue == 0, yaw, np.arctan2(cue * head[:, 1], cue * head[:, 0]))
     bottom, h = _vertical(zmin, zmax, ground, pr)
     return np.column_stack([centre, bottom + h / 2, dims, h, yaw])
 
@@ -326,6 +330,37 @@ def _orient(yaw: np.ndarray, centre: np.ndarray, pr: dict) -> np.ndarray:
     for y0, y1 in pr.get("flip_bands", []):
         flip |= (centre[:, 1] >= y0) & (centre[:, 1] < y1)
     return (np.where(flip, yaw + np.pi, yaw) + np.pi) % (2 * np.pi) - np.pi
+
+
+#: metres below a cluster's highest point that count as its roof (:func:`roof_front`)
+ROOF_BAND = 0.25
+
+
+def roof_shift(pts: np.ndarray, head: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """(K,) where each cluster's roof lies along its length axis: the mean coordinate along the unit
+    vector ``head`` (K, 2) of the points within :data:`ROOF_BAND` of its highest point, minus
+    ``mid`` (K,), the centre of the visible extent on that axis. Metres; > 0: the roof sits towards
+    +head."""
+    z = pts[:, :, 2]
+    roof = z >= z.max(1, keepdims=True) - ROOF_BAND
+    u = np.einsum("kpj,kj->kp", pts[:, :, :2], head)
+    return (u * roof).sum(1) / np.maximum(roof.sum(1), 1) - mid
+
+
+def roof_front(pts, head, mid, seen, pr) -> np.ndarray:
+    """Front or back from the shape, where the prior asks for it (``roof_margin`` not None): a car's
+    cabin sits behind its middle (the bonnet is longer than the boot), so a cluster seen along at
+    least ``roof_min_seen`` of the class's length whose roof lies more than ``roof_margin`` metres
+    off the visible extent's centre (:func:`roof_shift`) points away from its roof. Returns (K,)
+    +1 (the front is towards +head), -1 (towards -head) or 0 (the shape does not say; the lateral
+    rule of :func:`_orient` decides)."""
+    margin = pr.get("roof_margin")
+    K = len(pts)
+    if margin is None or not K:
+        return np.zeros(K)
+    shift = roof_shift(pts, head, mid)
+    ok = (seen >= pr.get("roof_min_seen", 0.0)) & (np.abs(shift) > margin)
+    return np.where(ok, -np.sign(shift), 0.0)
 
 
 def fit_named_boxes(raw_points: np.ndarray, fitted: np.ndarray, classes, cfg: BoxConfig = BoxConfig(),

@@ -86,6 +86,38 @@ def test_place_turns_the_heading_in_a_flip_band_and_leaves_misc_alone():
     assert np.allclose(misc, lshape_boxes(pts[None])[0])
 
 
+def car_profile(centre, yaw, seed=0, n=128):
+    """The near side of a 4 m car whose cabin sits behind its middle: the points' height follows
+    the bonnet (front 1.2 m, top -0.8 m), the cabin (top -0.3 m) and the boot (rear 0.6 m)."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-2.0, 2.0, n)                      # along the car, + = front
+    top = np.where(u > 0.8, -0.8, np.where(u < -1.4, -0.8, -0.3))
+    z = -1.5 + rng.uniform(0, 1, n) * (top + 1.5)
+    c, s = np.cos(yaw), np.sin(yaw)
+    side = -0.85 if centre[1] > 0 else 0.85            # the side facing the sensor
+    xy = np.c_[u, np.full(n, side)] @ np.array([[c, s], [-s, c]]) + centre
+    return np.c_[xy, z]
+
+
+def test_the_roof_tells_the_front_where_the_prior_asks_for_it():
+    roof = {"classes": {"Car": dict(PRIORS["classes"]["Car"], roof_min_seen=0.5, roof_margin=0.1)}}
+    for centre, yaw in [((12.0, 6.0), 0.0), ((15.0, -5.0), np.pi), ((20.0, 7.0), np.pi), ((10.0, -4.0), 0.0)]:
+        pts = car_profile(np.array(centre), yaw)
+        theta = lshape_headings(pts[None])
+        b = place_boxes(pts[None], theta, ["Car"], roof)[0]
+        assert np.cos(b[6] - yaw) > 0.99, (centre, yaw, b[6])
+        lateral = place_boxes(pts[None], theta, ["Car"], PRIORS)[0]   # y >= 2 points against us
+        assert np.cos(lateral[6] - (np.pi if centre[1] >= 2 else 0.0)) > 0.99
+    # seen along less than roof_min_seen of the length, or a top as high at both ends: the
+    # lateral rule decides
+    pts = car_profile(np.array([12.0, 6.0]), 0.0)
+    short = pts[pts[:, 0] > 12.6]
+    assert np.cos(place_boxes(short[None], lshape_headings(short[None]), ["Car"], roof)[0, 6]) < -0.99
+    flat = pts.copy()
+    flat[:, 2] = -0.3 - 0.3 * ((flat[:, 0] - 12.0) / 2) ** 2   # a dome over the middle
+    assert np.cos(place_boxes(flat[None], lshape_headings(flat[None]), ["Car"], roof)[0, 6]) < -0.99
+
+
 def test_a_one_faced_car_takes_its_length_along_the_ego_heading():
     # only the rear, 1.6 m across: the longer edge is the width, so the length goes along +x
     rng = np.random.default_rng(1)
@@ -128,6 +160,9 @@ def test_bundled_priors_load_and_bad_tables_are_refused(tmp_path):
         load_priors(bad)
     bad.write_text(json.dumps({"classes": {"Car": {"size": [4, 2, 1.5], "vertical": "sky"}}}))
     with pytest.raises(InputError, match="vertical must be one of"):
+        load_priors(bad)
+    bad.write_text(json.dumps({"classes": {"Car": {"size": [4, 2, 1.5], "roof_margin": -0.1}}}))
+    with pytest.raises(InputError, match="roof_margin must be >= 0"):
         load_priors(bad)
     bad.write_text("{")
     with pytest.raises(InputError, match=str(bad.name)):
@@ -335,3 +370,22 @@ def test_square_pedestrian_boxes_fit_the_real_pedestrians_better(object_root):
     _, bev_box = _ious(np.array(box), np.array(gt))
     assert (bev_sq >= 0.5).sum() > (bev_box >= 0.5).sum(), ((bev_sq >= 0.5).sum(), (bev_box >= 0.5).sum())
     assert bev_sq.mean() > bev_box.mean()
+
+
+def test_fit_priors_takes_the_roof_rule_only_where_it_beats_the_lateral_one():
+    rng = np.random.default_rng(5)
+
+    def recs(profile):
+        out = []
+        for i in range(40):
+            c = np.array([12.0 + i % 6, rng.choice([-6.0, -4.0, 4.0, 6.0])])
+            yaw = float(rng.choice([0.0, np.pi]))              # either way on either side
+            pts = car_profile(c, yaw, seed=i) if profile else car_profile(c, yaw, seed=i) * [1, 1, 0]
+            out.append({"type": "Car", "drive": f"d{i % 4}", "gt_box": np.array([*c, -0.75, 4.0, 1.7, 1.5, yaw]),
+                        "raw_points": pts, "theta": lshape_headings(pts[None])[0]})
+        return out
+
+    car = fit_priors(recs(True))["classes"]["Car"]
+    assert car["roof_margin"] is not None and car["train_front"] > 0.95 > car["train_front_lateral"]
+    flat = fit_priors(recs(False))["classes"]["Car"]             # no roof to go by
+    assert "roof_margin" not in flat and flat["train_front"] == flat["train_front_lateral"]
