@@ -1,6 +1,7 @@
 /* Compiled kernels of delis: the radius-graph union-find (fixed reach, and a reach per point for
  * the adaptive segmenter), the adaptive segmenter's splinter absorption, the sector ground's
- * per-bin sums and heights, the min-area box fit and the shape classifier's trees.
+ * per-bin sums and heights, the min-area box fit, the L-shape heading search's criterion and the
+ * shape classifier's trees.
  *
  * A plain CPython extension (no numpy headers): arrays come in through the buffer protocol,
  * C-contiguous, with the dtypes the Python wrappers in delis/segment/radius_graph.py and
@@ -765,6 +766,88 @@ fail:
     return NULL;
 }
 
+/* lshape_scores(p, angles, criterion, d0, out)
+ * The L-shape search's criterion (delis/boxes.py, Zhang et al. 2017) for every candidate
+ * heading: p (k, n, 2) float64, each cluster's points centred; angles (k, a) float64; criterion
+ * 0 = variance, 1 = closeness, 2 = area; out (k, a) float64, larger is better. On each axis the
+ * visible bound is the one whose distances to the points have the smaller sum of squares (from
+ * the axis's min, max, sum and sum of squares, one pass), then a second pass scores the points. */
+static PyObject *py_lshape_scores(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_a, *o_out;
+    int crit;
+    double d0;
+    buf_t bp, ba, bo;
+    bp.held = ba.held = bo.held = 0;
+    if (!PyArg_ParseTuple(args, "OOidO", &o_p, &o_a, &crit, &d0, &o_out)) return NULL;
+    if (get_buf(o_p, &bp, 8, 0, "p") || get_buf(o_a, &ba, 8, 0, "angles") || get_buf(o_out, &bo, 8, 1, "out"))
+        goto fail;
+    {
+        const double *p = (const double *)bp.view.buf, *ang = (const double *)ba.view.buf;
+        double *out = (double *)bo.view.buf;
+        Py_ssize_t ka = ba.view.len / 8;
+        if (bp.view.ndim != 3 || bp.view.shape[2] != 2 || bo.view.len != ba.view.len || crit < 0 || crit > 2
+            || (bp.view.shape[0] > 0 && ka % bp.view.shape[0] != 0)) {
+            PyErr_SetString(PyExc_ValueError, "lshape_scores: array shapes do not agree");
+            goto fail;
+        }
+        Py_ssize_t k = bp.view.shape[0], n = bp.view.shape[1], a = k ? ka / k : 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t c = 0; c < k; c++) {
+            const double *q = p + 2 * n * c;
+            for (Py_ssize_t j = 0; j < a; j++) {
+                double t = ang[c * a + j], cs = cos(t), sn = sin(t);
+                double lo1 = INFINITY, hi1 = -INFINITY, lo2 = INFINITY, hi2 = -INFINITY;
+                double s1 = 0, ss1 = 0, s2 = 0, ss2 = 0;
+                for (Py_ssize_t i = 0; i < n; i++) {
+                    double x = q[2 * i], y = q[2 * i + 1];
+                    double u = cs * x + sn * y, v = -sn * x + cs * y;
+                    if (u < lo1) lo1 = u;
+                    if (u > hi1) hi1 = u;
+                    if (v < lo2) lo2 = v;
+                    if (v > hi2) hi2 = v;
+                    s1 += u; ss1 += u * u; s2 += v; ss2 += v * v;
+                }
+                double score;
+                if (crit == 2) {
+                    score = -((hi1 - lo1) * (hi2 - lo2));
+                } else {
+                    /* sum (u - lo)^2 against sum (hi - u)^2 */
+                    int use_lo1 = (ss1 - 2 * lo1 * s1 + n * lo1 * lo1) < (ss1 - 2 * hi1 * s1 + n * hi1 * hi1);
+                    int use_lo2 = (ss2 - 2 * lo2 * s2 + n * lo2 * lo2) < (ss2 - 2 * hi2 * s2 + n * hi2 * hi2);
+                    double close = 0, e1 = 0, q1 = 0, e2 = 0, q2 = 0;
+                    Py_ssize_t n1 = 0;
+                    for (Py_ssize_t i = 0; i < n; i++) {
+                        double x = q[2 * i], y = q[2 * i + 1];
+                        double u = cs * x + sn * y, v = -sn * x + cs * y;
+                        double d1 = use_lo1 ? u - lo1 : hi1 - u, d2 = use_lo2 ? v - lo2 : hi2 - v;
+                        if (crit == 1) {
+                            double d = d1 < d2 ? d1 : d2;
+                            close += 1.0 / (d > d0 ? d : d0);
+                        } else if (d1 < d2) {
+                            e1 += d1; q1 += d1 * d1; n1++;
+                        } else {
+                            e2 += d2; q2 += d2 * d2;
+                        }
+                    }
+                    if (crit == 1) {
+                        score = close;
+                    } else {
+                        double m1 = n1 > 0 ? (double)n1 : 1.0, m2 = n - n1 > 0 ? (double)(n - n1) : 1.0;
+                        score = -((q1 / m1 - (e1 / m1) * (e1 / m1)) + (q2 / m2 - (e2 / m2) * (e2 / m2)));
+                    }
+                }
+                out[c * a + j] = score;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release(&bp); release(&ba); release(&bo);
+    Py_RETURN_NONE;
+fail:
+    release(&bp); release(&ba); release(&bo);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
@@ -777,6 +860,7 @@ static PyMethodDef methods[] = {
     {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/model/shape.py)."},
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
+    {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},
     {NULL, NULL, 0, NULL},
 };
 

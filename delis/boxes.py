@@ -71,7 +71,22 @@ def _edge_distances(c: np.ndarray):
 
 
 def _criterion_scores(p: np.ndarray, angles: np.ndarray, criterion: str, d0: float) -> np.ndarray:
-    """Scores (K, A) of headings angles (K, A) for centred points p (K, P, 2): larger is better."""
+    """Scores (K, A) of headings angles (K, A) for centred points p (K, P, 2): larger is better
+    (``delis._native.lshape_scores``; :func:`_criterion_scores_numpy` is the same in numpy)."""
+    from ._native import lshape_scores
+
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    angles = np.ascontiguousarray(angles, dtype=np.float64)
+    out = np.empty(angles.shape)
+    lshape_scores(p, angles, CRITERIA.index(criterion), float(d0), out)
+    return out
+
+
+def _criterion_scores_numpy(p: np.ndarray, angles: np.ndarray, criterion: str, d0: float) -> np.ndarray:
+    """Scores (K, A) of headings angles (K, A) for centred points p (K, P, 2): larger is better.
+
+    The reference in numpy; :func:`_criterion_scores` computes the same in C, without the
+    (K, A, P) temporaries (some 20 times faster)."""
     c1, c2 = _project(p, angles)
     if criterion == "area":
         return -(np.ptp(c1, -1) * np.ptp(c2, -1))
@@ -101,16 +116,15 @@ def lshape_headings(points: np.ndarray, criterion: str = "variance", step_deg: f
     K = len(p)
     if K == 0:
         return np.zeros(0)
-    # centred (the criteria are translation invariant), then float32: centimetres within a few
-    # metres are far above its resolution, and it halves the memory traffic
-    p = (p - p.mean(1, keepdims=True)).astype(np.float32)
+    # centred: the criteria are translation invariant
+    p = p - p.mean(1, keepdims=True)
     coarse = max(coarse_deg, step_deg)
-    grid = np.deg2rad(np.arange(0.0, 90.0, coarse)).astype(np.float32)
+    grid = np.deg2rad(np.arange(0.0, 90.0, coarse))
     s = _criterion_scores(p, np.broadcast_to(grid, (K, len(grid))), criterion, d0)
     best = grid[np.argmax(s, axis=1)]
     if coarse > step_deg:
-        offs = np.deg2rad(np.arange(-coarse + step_deg, coarse - step_deg / 2, step_deg)).astype(np.float32)
-        cand = (best[:, None] + offs[None, :]) % np.float32(np.pi / 2)
+        offs = np.deg2rad(np.arange(-coarse + step_deg, coarse - step_deg / 2, step_deg))
+        cand = (best[:, None] + offs[None, :]) % (np.pi / 2)
         s = _criterion_scores(p, cand, criterion, d0)
         best = cand[np.arange(K), np.argmax(s, axis=1)]
     return best.astype(np.float64)
