@@ -86,7 +86,7 @@ def _criterion_scores_numpy(p: np.ndarray, angles: np.ndarray, criterion: str, d
     """Scores (K, A) of headings angles (K, A) for centred points p (K, P, 2): larger is better.
 
     The reference in numpy; :func:`_criterion_scores` computes the same in C, without the
-    (K, A, P) temporaries (some 20 times faster)."""
+    (K, A, P) temporaries (about 7 times faster)."""
     c1, c2 = _project(p, angles)
     if criterion == "area":
         return -(np.ptp(c1, -1) * np.ptp(c2, -1))
