@@ -174,9 +174,11 @@ def fit_priors(records, sources: dict | None = None) -> dict:
             pr["bottom_median"] = round(_wmedian(zl[:, 0] - gt_bottom, wf), 3)
             thr = IOU_THRESHOLD[cls]
 
+            def place(trial):
+                return place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}}, ground, zl)
+
             def score(trial):
-                boxes = place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}}, ground, zl)
-                i3, ib = _ious(boxes, gtf)
+                i3, ib = _ious(place(trial), gtf)
                 hit = 0.5 * ((i3 >= thr).astype(float) + (ib >= thr))
                 return float((wf * hit).sum() / wf.sum()), float((wf * (i3 + ib) / 2).sum() / wf.sum())
 
@@ -204,8 +206,7 @@ def fit_priors(records, sources: dict | None = None) -> dict:
             pr["train_hit_rate"], pr["train_mean_iou"] = round(best[0][0], 3), round(best[0][1], 3)
 
             def front_agree(trial):
-                boxes = place_boxes(pts, theta, [cls] * len(found), {"classes": {cls: trial}}, ground, zl)
-                return float((wf * (np.cos(boxes[:, 6] - gtf[:, 6]) > 0)).sum() / wf.sum())
+                return float((wf * (np.cos(place(trial)[:, 6] - gtf[:, 6]) > 0)).sum() / wf.sum())
 
             agree = front_agree(pr)
             pr["train_front_lateral"] = round(agree, 3)

@@ -311,9 +311,10 @@ def _place(rect, theta, zmin, zmax, pts, pr, ground) -> np.ndarray:
         centre = np.einsum("ki,kij->kj", (new_lo + new_hi) / 2, axes)
         d = new_hi - new_lo
         dims = np.where((i_len == 0)[:, None], d, d[:, ::-1])
-        head = axes[np.arange(K), i_len]
+        ar = np.arange(K)
+        head = axes[ar, i_len]
         yaw = _orient(np.arctan2(head[:, 1], head[:, 0]), centre, pr)
-        cue = roof_front(pts, head, (lo + hi)[np.arange(K), i_len] / 2, ext[np.arange(K), i_len] / L, pr)
+        cue = roof_front(pts, head, (lo + hi)[ar, i_len] / 2, ext[ar, i_len] / L, pr)
         yaw = np.where(cue == 0, yaw, np.arctan2(cue * head[:, 1], cue * head[:, 0]))
     bottom, h = _vertical(zmin, zmax, ground, pr)
     return np.column_stack([centre, bottom + h / 2, dims, h, yaw])

@@ -567,12 +567,18 @@ WEIGHT_GRID = tuple((n, f) for n in (0.5, 0.6, 0.7, 0.8, 0.9) for f in (0.4, 0.5
 NEAR_RANGE = 20.0
 
 
+def scan_weights(d: dict, near: float, far: float) -> np.ndarray:
+    """(K,) the PointNet's weight for each cluster of prepared scan d (:func:`delis.model.shape.pointnet_weights`)."""
+    from delis.model.shape import pointnet_weights
+
+    return pointnet_weights(d["centroids"], {"near": near, "far": far, "near_range": NEAR_RANGE})
+
+
 def weighted(real, probs: dict, shape: dict, near: float, far: float) -> dict:
     """{scan: PointNet and shape probabilities combined with these range weights}."""
-    from delis.model.shape import combine, pointnet_weights
+    from delis.model.shape import combine
 
-    w = {"near": near, "far": far, "near_range": NEAR_RANGE}
-    return {f"{d['source']}/{d['frame']}": combine(probs[k], shape[k], pointnet_weights(d["centroids"], w))
+    return {f"{d['source']}/{d['frame']}": combine(probs[k], shape[k], scan_weights(d, near, far))
             for d in real if (k := f"{d['source']}/{d['frame']}") in probs and k in shape}
 
 
@@ -591,8 +597,6 @@ def nested_weights(real, probs: dict, shape: dict, args):
     """(combined probabilities with each fold's own weights, {fold: (near, far)}, the weights chosen
     on every fold, {scan: (K,) PointNet weight per cluster}): each fold's weights are chosen by
     :func:`choose_weights` on the other folds' scans only."""
-    from delis.model.shape import pointnet_weights
-
     combos = {w: weighted(real, probs, shape, *w) for w in WEIGHT_GRID}
     folds = sorted({d["fold"] for d in real if f"{d['source']}/{d['frame']}" in combos[WEIGHT_GRID[0]]})
     chosen = {f: choose_weights(real, combos, args, set(folds) - {f}) for f in folds}
@@ -602,7 +606,7 @@ def nested_weights(real, probs: dict, shape: dict, args):
         if k in combos[WEIGHT_GRID[0]]:
             w = chosen[d["fold"]]
             out[k] = combos[w][k]
-            per_cluster[k] = pointnet_weights(d["centroids"], {"near": w[0], "far": w[1], "near_range": NEAR_RANGE})
+            per_cluster[k] = scan_weights(d, *w)
     return out, chosen, choose_weights(real, combos, args, set(folds)), per_cluster
 
 
