@@ -103,60 +103,24 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     col = ((np.arctan2(y, x) + np.float32(np.pi)) * np.float32(W / (2 * np.pi))).astype(np.int64) % W
     el = np.arctan2(z, rb) * np.float32(180 / np.pi)
     row = np.clip(((el - np.float32(cfg.min_elev_deg)) / np.float32(cfg.row_deg)).astype(np.int64), 0, H - 1)
-    cell = row * W + col
+    lab = labels[idx]
+    sums, rings = _kernels()
     # a cell holds about one return; where it holds more, the one written last stands for it
-    # (the same one in both images)
-    img = np.full(H * W, np.inf, np.float32)
-    img[cell] = ri
-    lab_img = np.full(H * W, -2, np.int64)
-    lab_img[cell] = labels[idx]
-    # --- the clustered (non-ground, finite) points
-    sel = labels[idx] >= 0
-    lc = labels[idx[sel]]
-    xs, ys, zs = x[sel].astype(np.float64), y[sel].astype(np.float64), z[sel]
-    cnt = np.bincount(lc, minlength=K).astype(np.float64)
-    cx = np.bincount(lc, weights=xs, minlength=K) / np.maximum(cnt, 1)
-    cy = np.bincount(lc, weights=ys, minlength=K) / np.maximum(cnt, 1)
+    # (the same one in both images); and per cluster its points, x and y sums and lowest z
+    img, lab_img, cnt, sx, sy, zmin = sums(lab, ri, row * W + col, x, y, z, K, H * W)
+    cx = sx / np.maximum(cnt, 1)
+    cy = sy / np.maximum(cnt, 1)
     # --- rings: (cluster, row) pairs of its non-ground points; a ring is occluded when a cell
     # beyond either end (within ``window`` columns, one row up or down) holds something else
     # nearer than the ring's nearest point by ``margin``
-    rc, cc, rwc = ri[sel], col[sel], row[sel]
     ccent = ((np.arctan2(cy, cx) + np.pi) * (W / (2 * np.pi))).astype(np.int64) % W
-    relc = (cc - ccent[lc] + W // 2) % W - W // 2
-    key = lc * H + rwc
-    kmin = np.full(K * H, W, np.int64)
-    kmax = np.full(K * H, -W, np.int64)
-    kr = np.full(K * H, np.inf, np.float32)
-    np.minimum.at(kmin, key, relc)
-    np.maximum.at(kmax, key, relc)
-    np.minimum.at(kr, key, rc)
-    rings = np.flatnonzero(kr < np.inf)
-    ring_cl, ring_row = rings // H, rings % H
-    lim = kr[rings] - np.float32(cfg.margin)
-    occ = np.zeros(len(rings), bool)
-    for side, ends in ((-1, kmin[rings]), (1, kmax[rings])):
-        base = ccent[ring_cl] + ends
-        for dr in (-1, 0, 1):
-            rr = ring_row + dr
-            okr = (rr >= 0) & (rr < H)
-            rr = np.clip(rr, 0, H - 1) * W
-            for d in range(1, cfg.window + 1):
-                c2 = rr + (base + side * d) % W
-                occ |= okr & (img[c2] < lim) & (lab_img[c2] != ring_cl)
-    n_rings = np.bincount(ring_cl, minlength=K)
-    n_occ = np.bincount(ring_cl, weights=occ, minlength=K)
+    n_rings, n_occ, cmin, cmax = rings(lab, ri, col, row, ccent, img, lab_img, W, cfg.window, cfg.margin)
     out[:, 1] = np.where(n_rings > 0, n_occ / np.maximum(n_rings, 1), 0.0)
     out[:, 3] = n_rings
     out[:, 5] = np.hypot(cx, cy)
     out[:, 6] = np.log1p(cnt)
     # azimuth span: the columns its rings cover, relative to its centroid's column (no wrap problem)
-    cmin = np.full(K, W, np.int64)
-    cmax = np.full(K, -W, np.int64)
-    np.minimum.at(cmin, ring_cl, kmin[rings])
-    np.maximum.at(cmax, ring_cl, kmax[rings])
     out[:, 4] = np.where(cmax >= cmin, (cmax - cmin + 1) * (360.0 / W), 0.0)
-    zmin = np.full(K, np.inf, np.float32)
-    np.minimum.at(zmin, lc, zs)
     # --- local ground height around each centroid
     gi = np.flatnonzero(g)[::4]  # every 4th ground point is plenty for a mean height
     gp = np.asarray(pts[gi, :3], dtype=np.float32)
@@ -164,6 +128,41 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     gz = _local_ground(gp[:, 0], gp[:, 1], gp[:, 2], cx, cy, cfg)
     out[:, 2] = np.where(cnt > 0, zmin - gz, 0.0)
     return out
+
+
+def _native_sums(lab, ri, cell, x, y, z, k: int, hw: int):
+    """The range image (img, lab_img) and per-cluster (cnt, sx, sy, zmin) of
+    :func:`delis.native.reference.context_sums`, compiled (``delis._native.context_sums``)."""
+    from ._native import context_sums
+
+    img = np.full(hw, np.inf, np.float32)
+    lab_img = np.full(hw, -2, np.int64)
+    cnt, sx, sy = np.zeros(k), np.zeros(k), np.zeros(k)
+    zmin = np.full(k, np.inf, np.float32)
+    f32 = [np.ascontiguousarray(a, dtype=np.float32) for a in (ri, x, y, z)]
+    context_sums(np.ascontiguousarray(lab, dtype=np.int64), f32[0], np.ascontiguousarray(cell, dtype=np.int64),
+                 *f32[1:], img, lab_img, cnt, sx, sy, zmin)
+    return img, lab_img, cnt, sx, sy, zmin
+
+
+def _native_rings(lab, ri, col, row, ccent, img, lab_img, w: int, window: int, margin: float):
+    """Per cluster (n_rings, n_occ, cmin, cmax) of :func:`delis.native.reference.context_rings`,
+    compiled (``delis._native.context_rings``)."""
+    from ._native import context_rings
+
+    k = len(ccent)
+    n_rings, n_occ = np.empty(k, np.int64), np.empty(k)
+    cmin, cmax = np.empty(k, np.int64), np.empty(k, np.int64)
+    i64 = [np.ascontiguousarray(a, dtype=np.int64) for a in (lab, col, row, ccent)]
+    context_rings(i64[0], np.ascontiguousarray(ri, dtype=np.float32), *i64[1:], img, lab_img, int(w), int(window),
+                  float(margin), n_rings, n_occ, cmin, cmax)
+    return n_rings, n_occ, cmin, cmax
+
+
+def _kernels():
+    """The (sums, rings) steps :func:`context_features` calls: compiled; the tests swap in the
+    numpy references of :mod:`delis.native.reference` to hold the two to the same result."""
+    return _native_sums, _native_rings
 
 
 def _local_ground(gx, gy, gzv, cx, cy, cfg: ContextConfig) -> np.ndarray:

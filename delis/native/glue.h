@@ -7,7 +7,8 @@
  * matters when shell loops start `delis` once per scan. The kernels live by domain:
  * segment.c (the radius-graph union-finds, splinter absorption), ground.c (the sector ground),
  * boxes.c (the min-area box fit, the L-shape criterion), trees.c (the shape model's trees),
- * groups.c (the sort by group of the resampling); module.c holds the method table. Their numpy
+ * groups.c (the sort by group of the resampling), context.c (the clusters' scan context);
+ * module.c holds the method table. Their numpy
  * references are delis/native/reference.py. */
 #ifndef DELIS_NATIVE_GLUE_H
 #define DELIS_NATIVE_GLUE_H
@@ -63,5 +64,7 @@ PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args);   /* boxes.c */
 PyObject *py_lshape_scores(PyObject *self, PyObject *args);      /* boxes.c */
 PyObject *py_tree_raw(PyObject *self, PyObject *args);           /* trees.c */
 PyObject *py_lexsort_groups(PyObject *self, PyObject *args);     /* groups.c */
+PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
+PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */
 
 #endif

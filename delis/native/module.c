@@ -1,5 +1,5 @@
 /* The delis._native extension: its method table (the kernels are in segment.c, ground.c,
- * boxes.c, trees.c and groups.c; the glue in glue.c). */
+ * boxes.c, trees.c, groups.c and context.c; the glue in glue.c). */
 #include "glue.h"
 
 static PyMethodDef methods[] = {
@@ -15,6 +15,8 @@ static PyMethodDef methods[] = {
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/classify/shape.py)."},
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},
+    {"context_sums", py_context_sums, METH_VARARGS, "Range image and per-cluster sums of the scan context (delis/context.py)."},
+    {"context_rings", py_context_rings, METH_VARARGS, "Rings and their occlusion of the scan context (delis/context.py)."},
     {NULL, NULL, 0, NULL},
 };
 

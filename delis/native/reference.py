@@ -18,6 +18,8 @@ kernel                 reference                   used by
 ``lshape_scores``      :func:`lshape_scores`       delis/boxes.py
 ``tree_raw``           :func:`tree_raw`            delis/classify/shape.py
 ``lexsort_groups``     :func:`lexsort_groups`      delis/clusters.py (resampling)
+``context_sums``       :func:`context_sums`        delis/context.py
+``context_rings``      :func:`context_rings`       delis/context.py
 =====================  ==========================  =============================================
 """
 
@@ -251,3 +253,61 @@ def tree_raw(X: np.ndarray, a: dict) -> np.ndarray:
 def lexsort_groups(groups: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """(N,) indices sorted by group, then key, then index (``lexsort_groups``)."""
     return np.lexsort((keys, groups))
+
+
+# --- the scan context --------------------------------------------------------------------------
+
+def context_sums(lab, ri, cell, x, y, z, k: int, hw: int):
+    """The range image and the per-cluster sums of :func:`delis.context.context_features`
+    (``context_sums``): img (hw,) float32, the range of the point written last to each cell (inf:
+    none), lab_img (hw,) int64 its cluster (-2: none); per cluster (k,) cnt, sx, sy float64 (its
+    points, x and y sums) and zmin float32 (its lowest z; inf: no point)."""
+    img = np.full(hw, np.inf, np.float32)
+    img[cell] = ri
+    lab_img = np.full(hw, -2, np.int64)
+    lab_img[cell] = lab
+    sel = lab >= 0
+    lc = lab[sel]
+    cnt = np.bincount(lc, minlength=k).astype(np.float64)
+    sx = np.bincount(lc, weights=x[sel].astype(np.float64), minlength=k)
+    sy = np.bincount(lc, weights=y[sel].astype(np.float64), minlength=k)
+    zmin = np.full(k, np.inf, np.float32)
+    np.minimum.at(zmin, lc, z[sel])
+    return img, lab_img, cnt, sx, sy, zmin
+
+
+def context_rings(lab, ri, col, row, ccent, img, lab_img, w: int, window: int, margin: float):
+    """Per cluster (k,) of :func:`delis.context.context_features` (``context_rings``): n_rings
+    int64 (its image rows), n_occ float64 (the occluded ones), cmin, cmax int64 (the columns its
+    rings span relative to its centroid's column ``ccent``; w and -w for none)."""
+    k, h = len(ccent), len(img) // w
+    sel = lab >= 0
+    lc, rc, cc, rwc = lab[sel], ri[sel], col[sel], row[sel]
+    relc = (cc - ccent[lc] + w // 2) % w - w // 2
+    key = lc * h + rwc
+    kmin = np.full(k * h, w, np.int64)
+    kmax = np.full(k * h, -w, np.int64)
+    kr = np.full(k * h, np.inf, np.float32)
+    np.minimum.at(kmin, key, relc)
+    np.maximum.at(kmax, key, relc)
+    np.minimum.at(kr, key, rc)
+    rings = np.flatnonzero(kr < np.inf)
+    ring_cl, ring_row = rings // h, rings % h
+    lim = kr[rings] - np.float32(margin)
+    occ = np.zeros(len(rings), bool)
+    for side, ends in ((-1, kmin[rings]), (1, kmax[rings])):
+        base = ccent[ring_cl] + ends
+        for dr in (-1, 0, 1):
+            rr = ring_row + dr
+            okr = (rr >= 0) & (rr < h)
+            rr = np.clip(rr, 0, h - 1) * w
+            for d in range(1, window + 1):
+                c2 = rr + (base + side * d) % w
+                occ |= okr & (img[c2] < lim) & (lab_img[c2] != ring_cl)
+    n_rings = np.bincount(ring_cl, minlength=k)
+    n_occ = np.bincount(ring_cl, weights=occ, minlength=k)
+    cmin = np.full(k, w, np.int64)
+    cmax = np.full(k, -w, np.int64)
+    np.minimum.at(cmin, ring_cl, kmin[rings])
+    np.maximum.at(cmax, ring_cl, kmax[rings])
+    return n_rings, n_occ.astype(np.float64), cmin, cmax

@@ -188,6 +188,60 @@ def test_lexsort_groups_is_numpys_lexsort():
         assert np.array_equal(out, ref.lexsort_groups(g, key))
 
 
+def _context_both(monkeypatch, points, labels, ground, k):
+    """context_features with the compiled steps and with the numpy references."""
+    import delis.context as C
+
+    got = C.context_features(points, labels, ground, n_clusters=k)
+    monkeypatch.setattr(C, "_kernels", lambda: (ref.context_sums, ref.context_rings))
+    want = C.context_features(points, labels, ground, n_clusters=k)
+    return got, want
+
+
+def test_context_kernels_are_numpys_to_the_bit(monkeypatch):
+    """Clusters across the image's seam (azimuth pi), cells holding several points, points of no
+    cluster, a NaN, a cluster without points, one wholly hidden behind another."""
+    rng = np.random.default_rng(3)
+    pts = synthetic_scan(1).astype(np.float64)
+    ground = pts[:, 2] < -1.6
+    labels = np.full(len(pts), -1, np.int64)
+    labels[~ground] = (np.arange(int((~ground).sum())) * 7 // int((~ground).sum())).astype(np.int64)
+    seam = np.c_[rng.uniform(-9, -8, (400, 1)), rng.uniform(-0.3, 0.3, (400, 1)), rng.uniform(-1.5, 0, (400, 1)),
+                 np.zeros((400, 1))]
+    behind = seam.copy()
+    behind[:, 0] -= 5
+    pts = np.concatenate([pts, seam, behind, [[np.nan, 1.0, 0.0, 0.0]]])
+    labels = np.concatenate([labels, np.full(400, 7), np.full(400, 8), [3]])
+    ground = np.concatenate([ground, np.zeros(801, bool)])
+    got, want = _context_both(monkeypatch, pts, labels, ground, 10)
+    assert np.array_equal(got, want)
+    assert got[8, 1] > 0.5 and got[7, 1] == 0  # hidden behind the one in front; not the front one
+    assert got[9, 3] == 0 and got[9, 0] == 1  # no points: has_context, no rings
+
+
+@pytest.mark.realdata
+def test_context_kernels_are_numpys_on_a_real_scan(monkeypatch, object_root):
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig, segment_scan
+
+    scan = open_input(str(object_root))[0]
+    segs = segment_scan(scan, PipelineConfig())
+    from delis.ground import ground_mask
+
+    got, want = _context_both(monkeypatch, scan.points, segs.labels, ground_mask(scan.points), len(segs))
+    assert np.array_equal(got, want)
+    assert np.array_equal(got, segs.context)
+    assert len(got) > 20 and got[:, 1].max() > 0
+
+
+def test_context_kernels_refuse_labels_beyond_the_clusters():
+    from delis.context import context_features
+
+    pts = synthetic_scan(0)
+    with pytest.raises(ValueError, match="context_sums"):
+        context_features(pts, np.full(len(pts), 5), None, n_clusters=2)
+
+
 # --- the glue: dtype, contiguity, writability ---------------------------------------------------
 
 def test_int64_points_to_fit_boxes_are_refused_naming_the_argument():
