@@ -12,6 +12,7 @@ kernel                 reference                   used by
 ``union_find``         :func:`radius_components`   delis/segment/radius_graph.py (grid backend)
 ``union_find_scaled``  :func:`adaptive_components` delis/segment/adaptive.py (grid backend)
 ``absorb_fragments``   :func:`absorb_fragments`    delis/segment/adaptive.py
+``cell_sort``          :func:`cell_sort`           delis/segment/adaptive.py (grid backend)
 ``ground_seed_sums``   :func:`ground_seed_sums`    delis/ground.py (and :func:`sector_ground`)
 ``ground_heights``     :func:`ground_heights`      delis/ground.py
 ``fit_boxes``          :func:`fit_boxes`           delis/geometry.py
@@ -227,6 +228,17 @@ def lshape_scores(p: np.ndarray, angles: np.ndarray, criterion: str, d0: float) 
     v1 = (e1 * e1).sum(-1) / n1 - (e1.sum(-1) / n1) ** 2
     v2 = (e2 * e2).sum(-1) / n2 - (e2.sum(-1) / n2) ** 2
     return -(v1 + v2)
+
+
+def cell_sort(q: np.ndarray, inv_side: float, offset: float, dim: int):
+    """The grid cells of points (n, 3) float64 and the points in cell order (``cell_sort``):
+    (sorted keys, order, lohi): cells ``(q * inv_side + offset).astype(int64)``, keys ``(cx * dim +
+    cy) * dim + cz``, order the stable argsort of the keys, lohi the smallest and largest cell per
+    axis."""
+    cells = (q * inv_side + offset).astype(np.int64)
+    key = (cells[:, 0] * dim + cells[:, 1]) * dim + cells[:, 2]
+    order = np.argsort(key, kind="stable")
+    return key[order], order, np.r_[cells.min(0), cells.max(0)]
 
 
 # --- the shape model's trees and the resampling's sort -----------------------------------------

@@ -3,6 +3,8 @@
  * (delis/segment/radius_graph.py, delis/segment/adaptive.py). */
 #include "glue.h"
 
+#include <string.h>
+
 /* union_find(pts, ukeys, starts, ends, offs, r2, parent)
  * pts (n, 3) float64 sorted by cell; ukeys (m,) sorted cell keys; starts, ends (m,) point ranges;
  * offs (g, 3) int64 rows (key offset of column, dz_min, dz_max); parent (n,) int64 output: the
@@ -361,6 +363,106 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
         return PyLong_FromSsize_t(result);
     }
 fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* cell_sort(q, inv_side, offset, dim, keys, order, lohi)
+ * The cells of the adaptive graph's grid (delis/segment/adaptive.py) and the points in cell
+ * order: q (n, 3) float64; a point's cell is c_d = (int64)(q_d * inv_side + offset) per axis
+ * (offset keeps them positive, so that the cast is the floor), its key (c_x * dim + c_y) * dim
+ * + c_z. Writes order (n,) int64 the points sorted by key, stably (numpy's argsort(kind="stable")),
+ * keys (n,) int64 the sorted keys, and lohi (6,) int64 the smallest and largest cell per axis
+ * (x, y, z lows, then highs; all -1 where a coordinate is NaN or its cell beyond int64, and the
+ * rest is then not to be used). The sort is a stable radix sort on the keys relative to the
+ * smallest cell, which order as the keys do. */
+PyObject *py_cell_sort(PyObject *self, PyObject *args) {
+    PyObject *o_q, *o_keys, *o_order, *o_lohi;
+    double inv_side, offset;
+    long long dim;
+    args_t A = {"cell_sort", 0};
+    uint64_t *ck = NULL, *ck2 = NULL;
+    int64_t *idx2 = NULL;
+    Py_buffer *bq, *bk, *bo, *bl;
+    if (!PyArg_ParseTuple(args, "OddLOOO", &o_q, &inv_side, &offset, &dim, &o_keys, &o_order, &o_lohi)) return NULL;
+    if (!(bq = arg(&A, o_q, F64, 0, "q")) || !(bk = arg(&A, o_keys, I64, 1, "keys")) ||
+        !(bo = arg(&A, o_order, I64, 1, "order")) || !(bl = arg(&A, o_lohi, I64, 1, "lohi")))
+        goto fail;
+    {
+        Py_ssize_t n = bk->len / 8;
+        if (bq->len != n * 24 || bo->len != n * 8 || bl->len != 6 * 8 || dim <= 0) {
+            PyErr_SetString(PyExc_ValueError, "cell_sort: array sizes do not agree");
+            goto fail;
+        }
+        const double *q = (const double *)bq->buf;
+        int64_t *keys = (int64_t *)bk->buf, *order = (int64_t *)bo->buf, *lohi = (int64_t *)bl->buf;
+        size_t nn = (size_t)(n > 0 ? n : 1);
+        ck = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+        ck2 = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+        idx2 = (int64_t *)malloc(sizeof(int64_t) * nn);
+        if (!ck || !ck2 || !idx2) { PyErr_NoMemory(); goto fail; }
+        int too_far = 0, no_memory = 0;
+        Py_BEGIN_ALLOW_THREADS
+        int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c[3];
+            for (int d = 0; d < 3; d++) {
+                double v = q[3 * i + d] * inv_side + offset;
+                if (!(v >= 0.0 && v < 9.0e18)) { too_far = 1; v = 0.0; } /* NaN, or beyond int64 */
+                c[d] = (int64_t)v;
+                if (c[d] < lo[d]) lo[d] = c[d];
+                if (c[d] > hi[d]) hi[d] = c[d];
+            }
+            keys[i] = (c[0] * dim + c[1]) * dim + c[2];
+        }
+        for (int d = 0; d < 3; d++) { lohi[d] = n ? lo[d] : 0; lohi[3 + d] = n ? hi[d] : 0; }
+        uint64_t ny = n ? (uint64_t)(hi[1] - lo[1]) + 1 : 1, nz = n ? (uint64_t)(hi[2] - lo[2]) + 1 : 1, top = 0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c[3];
+            for (int d = 0; d < 3; d++) c[d] = (int64_t)(too_far ? 0.0 : q[3 * i + d] * inv_side + offset);
+            ck[i] = ((uint64_t)(c[0] - lo[0]) * ny + (uint64_t)(c[1] - lo[1])) * nz + (uint64_t)(c[2] - lo[2]);
+            if (ck[i] > top) top = ck[i];
+            order[i] = i;
+        }
+        /* LSD radix sort: as few passes of at most 13 bits as the largest relative key needs */
+        enum { MAXBITS = 13 };
+        int bits = 0;
+        while (bits < 64 && (top >> bits) != 0) bits++;
+        int passes = (bits + MAXBITS - 1) / MAXBITS, width = passes ? (bits + passes - 1) / passes : 0;
+        size_t *cnt = (size_t *)calloc((size_t)1 << MAXBITS, sizeof(size_t));
+        uint64_t *src = ck, *dst = ck2, mask = ((uint64_t)1 << width) - 1;
+        int64_t *isrc = order, *idst = idx2;
+        for (int p = 0; cnt && p < passes; p++) {
+            int shift = p * width;
+            memset(cnt, 0, sizeof(size_t) << width);
+            for (Py_ssize_t i = 0; i < n; i++) cnt[(src[i] >> shift) & mask]++;
+            size_t s = 0;
+            for (uint64_t b = 0; b <= mask; b++) { size_t c = cnt[b]; cnt[b] = s; s += c; }
+            for (Py_ssize_t i = 0; i < n; i++) {
+                size_t at = cnt[(src[i] >> shift) & mask]++;
+                dst[at] = src[i];
+                idst[at] = isrc[i];
+            }
+            uint64_t *t = src; src = dst; dst = t;
+            int64_t *it = isrc; isrc = idst; idst = it;
+        }
+        if (isrc != order) memcpy(order, isrc, sizeof(int64_t) * (size_t)n);
+        no_memory = passes > 0 && !cnt;
+        free(cnt);
+        /* the keys in sorted order (ck2 is free again) */
+        int64_t *sk = (int64_t *)ck2;
+        for (Py_ssize_t i = 0; i < n; i++) sk[i] = keys[order[i]];
+        memcpy(keys, sk, sizeof(int64_t) * (size_t)n);
+        Py_END_ALLOW_THREADS
+        if (no_memory) { PyErr_NoMemory(); goto fail; }
+        if (too_far)
+            for (int d = 0; d < 6; d++) lohi[d] = -1;
+    }
+    free(ck); free(ck2); free(idx2);
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    free(ck); free(ck2); free(idx2);
     release_args(&A);
     return NULL;
 }

@@ -24,6 +24,7 @@ the sensor that is the radius graph's few columns, and only the far cells search
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -58,14 +59,14 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
     side = 1.0 / math.sqrt(3.0) * (1.0 - 1e-9)
     reach_cells = int(math.ceil(max_scale / side)) + 1
     # cell indices offset by _OFFSET so that they are positive (truncation is then floor) and keys
-    # never wrap: no pass for the minimum (coordinates within +-_OFFSET/2 cells, some 45 km)
-    cells = (q * (1.0 / side) + float(_OFFSET)).astype(np.int64)
-    if len(cells) and (cells.min() < reach_cells or cells.max() >= 2 * _OFFSET - reach_cells):
+    # never wrap: no pass for the minimum (coordinates within +-_OFFSET/2 cells, some 45 km); the
+    # points sorted by cell key, stably (compiled: numpy's argsort(kind="stable") of the keys)
+    from .._native import cell_sort, union_find_scaled
+
+    skey, order, lohi = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(6, np.int64)
+    cell_sort(q, 1.0 / side, float(_OFFSET), 2 * _OFFSET, skey, order, lohi)
+    if lohi[:3].min() < reach_cells or lohi[3:].max() >= 2 * _OFFSET - reach_cells:
         raise ValueError("coordinates too far from the origin for the adaptive graph")
-    dims = np.array([2 * _OFFSET] * 3, dtype=np.int64)
-    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    order = np.argsort(key, kind="stable")
-    skey = key[order]
     starts = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
     ends = np.append(starts[1:], n).astype(np.int64)
     ss = np.ascontiguousarray(s[order])
@@ -74,9 +75,7 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
     # so its reach is at most this
     far = np.maximum.reduceat(rho[order], starts) + max_scale * radius
     bound = np.clip(far / reach_range, 1.0, max_scale)
-    offs, colmin, mind2 = _offsets(dims, side, max_scale, reach_cells)
-    from .._native import union_find_scaled
-
+    offs, colmin, mind2 = _offsets(2 * _OFFSET, side, max_scale, reach_cells)
     roots = np.empty(n, dtype=np.int64)
     union_find_scaled(np.ascontiguousarray(q[order]), ss, np.ascontiguousarray(cscale), np.ascontiguousarray(bound),
                       np.ascontiguousarray(skey[starts]), starts.astype(np.int64), ends, offs, colmin, mind2, roots)
@@ -101,17 +100,19 @@ def _kdtree_components(q: np.ndarray, s: np.ndarray, max_scale: float) -> np.nda
     return connected_components(g, directed=False)[1].astype(np.int64)
 
 
-def _offsets(dims: np.ndarray, side: float, max_scale: float, reach: int):
+@functools.lru_cache(maxsize=16)
+def _offsets(dim: int, side: float, max_scale: float, reach: int):
     """Forward neighbour columns ``(key offset of (dx, dy, 0), dz_min, dz_max)`` (cells after the
     centre one in key order) that can hold a point within ``max_scale`` of one in the centre cell,
     sorted by the smallest
     squared horizontal distance to the column (returned too), and the table (columns, 2*reach+1)
-    of the smallest squared distance to the cell (dx, dy, dz) (inf where out of reach)."""
+    of the smallest squared distance to the cell (dx, dy, dz) (inf where out of reach); for
+    cell keys ``(cx * dim + cy) * dim + cz``. The same for every scan (cached, read-only)."""
     d = np.arange(-reach, reach + 1)
     dx, dy, dz = np.meshgrid(d, d, d, indexing="ij")
     gap = np.maximum(np.abs(np.stack([dx, dy, dz])) - 1, 0)
     d2 = side * side * (gap ** 2).sum(0)
-    col = (dx * int(dims[1]) + dy) * int(dims[2])
+    col = (dx * dim + dy) * dim
     ok = (d2 < max_scale * max_scale) & (col + dz > 0)
     d2 = np.where(ok, d2, np.inf)
     has = ok.any(2)
@@ -123,7 +124,10 @@ def _offsets(dims: np.ndarray, side: float, max_scale: float, reach: int):
     table = d2[has].reshape(-1, w)
     o = np.lexsort((cols, colmin))
     offs = np.ascontiguousarray(np.stack([cols[o], dz_min[o], dz_max[o]], 1).astype(np.int64))
-    return offs, np.ascontiguousarray(colmin[o], dtype=np.float64), np.ascontiguousarray(table[o])
+    out = offs, np.ascontiguousarray(colmin[o], dtype=np.float64), np.ascontiguousarray(table[o])
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def absorb_fragments(xyz: np.ndarray, labels: np.ndarray, radius: float, z_radius: float, reach_range: float,

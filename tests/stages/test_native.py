@@ -72,6 +72,29 @@ def test_union_find_scaled_is_the_adaptive_graph_on_a_real_scan(object_root):
     assert got.max() > 50
 
 
+def test_cell_sort_is_numpys_stable_argsort():
+    """Keys across several radix passes (a grid 30 km wide), ties kept in point order, one point."""
+    rng = np.random.default_rng(5)
+    side = 1 / np.sqrt(3) * (1 - 1e-9)
+    for q in (_clumps(0) / 0.3, rng.uniform(-1e5, 1e5, (3000, 3)), np.round(rng.normal(0, 3, (4000, 3))),
+              np.zeros((1, 3))):
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        keys, order, lohi = np.empty(len(q), np.int64), np.empty(len(q), np.int64), np.empty(6, np.int64)
+        _native.cell_sort(q, 1 / side, float(1 << 18), 1 << 19, keys, order, lohi)
+        want = ref.cell_sort(q, 1 / side, float(1 << 18), 1 << 19)
+        assert np.array_equal(keys, want[0]) and np.array_equal(order, want[1]) and np.array_equal(lohi, want[2])
+
+
+def test_the_adaptive_graph_refuses_a_nan_or_far_point_as_before():
+    from delis.segment.adaptive import adaptive_labels
+
+    for bad in (np.nan, 3e7):
+        pts = _clumps(1)
+        pts[5, 1] = bad
+        with pytest.raises(ValueError, match="too far from the origin"):
+            adaptive_labels(pts, 0.3, 0.35, 10.0, 3.0)
+
+
 def test_absorb_fragments_is_the_brute_force_join():
     from delis.segment.adaptive import absorb_fragments, adaptive_labels
 
