@@ -69,12 +69,12 @@ static void fit_sorted(const double *p, const int64_t *starts, Py_ssize_t k, dou
 
 typedef struct { double x, y, z; int64_t i; } pt_t;
 
-static int cmp_xy(const void *a, const void *b) {
-    const pt_t *p = (const pt_t *)a, *q = (const pt_t *)b;
-    if (p->x != q->x) return p->x < q->x ? -1 : 1;
-    if (p->y != q->y) return p->y < q->y ? -1 : 1;
-    return (p->i > q->i) - (p->i < q->i);
+static inline int less_xy(const pt_t *p, const pt_t *q) {
+    if (p->x != q->x) return p->x < q->x;
+    if (p->y != q->y) return p->y < q->y;
+    return p->i < q->i;
 }
+DEFINE_SORT(sort_xy, pt_t, less_xy)
 
 /* fit_boxes(p, labels, k, out)
  * p (n, 3) float64; labels (n,) int64, clusters 0..k-1 (others ignored); out (k, 7) float64: the
@@ -103,8 +103,9 @@ PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
         pt_t *sp = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n > 0 ? n : 1));
         double *sorted = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
         double *hull = (double *)malloc(sizeof(double) * 2 * (size_t)(2 * n + 2));
-        if (!starts || !slot || !sp || !sorted || !hull) {
-            free(starts); free(slot); free(sp); free(sorted); free(hull);
+        pt_t *tmp = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n / 2 + 1)); /* the sort's scratch */
+        if (!starts || !slot || !sp || !sorted || !hull || !tmp) {
+            free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp);
             PyErr_NoMemory();
             goto fail;
         }
@@ -115,13 +116,13 @@ PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
             pt_t *t = sp + slot[i];
             t->x = p[3 * i]; t->y = p[3 * i + 1]; t->z = p[3 * i + 2]; t->i = i;
         }
-        for (Py_ssize_t c = 0; c < k; c++) qsort(sp + starts[c], (size_t)(starts[c + 1] - starts[c]), sizeof(pt_t), cmp_xy);
+        for (Py_ssize_t c = 0; c < k; c++) sort_xy(sp + starts[c], tmp, (size_t)(starts[c + 1] - starts[c]));
         for (Py_ssize_t t = 0; t < starts[k]; t++) {
             sorted[3 * t] = sp[t].x; sorted[3 * t + 1] = sp[t].y; sorted[3 * t + 2] = sp[t].z;
         }
         fit_sorted(sorted, starts, k, out, hull);
         Py_END_ALLOW_THREADS
-        free(starts); free(slot); free(sp); free(sorted); free(hull);
+        free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp);
     }
     release_args(&A);
     Py_RETURN_NONE;

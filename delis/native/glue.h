@@ -18,6 +18,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 /* the dtypes a kernel argument can have */
 enum { F64 = 'd', F32 = 'f', I64 = 'q', U8 = 'B' /* uint8 or bool */ };
@@ -53,6 +54,33 @@ static inline int64_t find(int64_t *parent, int64_t i) {
  * 0..k-1), and start (k + 2,) the groups' ranges: group c's items take slots start[c] to
  * start[c + 1] - 1. */
 void group_slots(const int64_t *g, Py_ssize_t n, Py_ssize_t k, int64_t *start, int64_t *slot);
+
+/* DEFINE_SORT(name, type, less): `static void name(type *a, type *tmp, size_t n)` sorts a[0..n)
+ * by less(const type *, const type *), with tmp (n items) as scratch: a merge sort with an
+ * insertion sort below 16 items, the comparison inlined (qsort's call per comparison was a third
+ * of the box fit's and the resampling's time). Stable; the kernels' keys end in the index, so
+ * every order is total and any correct sort gives qsort's result. */
+#define DEFINE_SORT(name, type, less)                                                                 \
+    static void name##_rec(type *a, type *tmp, size_t n) {                                            \
+        if (n <= 16) {                                                                                \
+            for (size_t i = 1; i < n; i++) {                                                          \
+                type v = a[i];                                                                        \
+                size_t j = i;                                                                         \
+                while (j > 0 && less(&v, &a[j - 1])) { a[j] = a[j - 1]; j--; }                         \
+                a[j] = v;                                                                             \
+            }                                                                                         \
+            return;                                                                                   \
+        }                                                                                             \
+        size_t h = n / 2;                                                                             \
+        name##_rec(a, tmp, h);                                                                        \
+        name##_rec(a + h, tmp, n - h);                                                                \
+        if (!less(&a[h], &a[h - 1])) return; /* already in order */                                   \
+        memcpy(tmp, a, h * sizeof(type));                                                             \
+        size_t i = 0, j = h, o = 0;                                                                   \
+        while (i < h && j < n) a[o++] = less(&a[j], &tmp[i]) ? a[j++] : tmp[i++];                     \
+        while (i < h) a[o++] = tmp[i++];                                                              \
+    }                                                                                                 \
+    static void name(type *a, type *tmp, size_t n) { name##_rec(a, tmp, n); }
 
 /* the kernels (METH_VARARGS), by file */
 PyObject *py_union_find(PyObject *self, PyObject *args);         /* segment.c */

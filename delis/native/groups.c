@@ -3,11 +3,10 @@
 
 typedef struct { double r; int64_t i; } rkey_t;
 
-static int cmp_key(const void *a, const void *b) {
-    const rkey_t *p = (const rkey_t *)a, *q = (const rkey_t *)b;
-    if (p->r != q->r) return p->r < q->r ? -1 : 1;
-    return (p->i > q->i) - (p->i < q->i);
+static inline int less_key(const rkey_t *p, const rkey_t *q) {
+    return p->r != q->r ? p->r < q->r : p->i < q->i;
 }
+DEFINE_SORT(sort_keys, rkey_t, less_key)
 
 /* lexsort_groups(groups, keys, k, order)
  * groups (n,) int64 in 0..k-1; keys (n,) float64 (no NaN); order (n,) int64 output: the indices
@@ -39,17 +38,22 @@ PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
         int64_t *start = (int64_t *)malloc(sizeof(int64_t) * ((size_t)k + 2));
         int64_t *slot = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
         rkey_t *t = (rkey_t *)malloc(sizeof(rkey_t) * (size_t)(n > 0 ? n : 1));
-        if (!start || !slot || !t) { free(start); free(slot); free(t); PyErr_NoMemory(); goto fail; }
+        rkey_t *tmp = (rkey_t *)malloc(sizeof(rkey_t) * (size_t)(n / 2 + 1)); /* the sort's scratch */
+        if (!start || !slot || !t || !tmp) {
+            free(start); free(slot); free(t); free(tmp);
+            PyErr_NoMemory();
+            goto fail;
+        }
         Py_BEGIN_ALLOW_THREADS
         group_slots(g, n, k, start, slot); /* every group is in range: checked above */
         for (Py_ssize_t i = 0; i < n; i++) {
             rkey_t *e = t + slot[i];
             e->r = key[i]; e->i = i;
         }
-        for (Py_ssize_t c = 0; c < k; c++) qsort(t + start[c], (size_t)(start[c + 1] - start[c]), sizeof(rkey_t), cmp_key);
+        for (Py_ssize_t c = 0; c < k; c++) sort_keys(t + start[c], tmp, (size_t)(start[c + 1] - start[c]));
         for (Py_ssize_t i = 0; i < n; i++) order[i] = t[i].i;
         Py_END_ALLOW_THREADS
-        free(start); free(slot); free(t);
+        free(start); free(slot); free(t); free(tmp);
     }
     release_args(&A);
     Py_RETURN_NONE;
