@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
@@ -414,20 +415,54 @@ def run_scans(det, items: list, batch: Batch, out: str | None, jsonl=None, min_s
         # to import, the model loads in milliseconds): every worker segments and classifies, and
         # this process only writes
         task, post = RunTask(det), None
-    write = classified_writer(out, jsonl, overwrite, min_score, kitti_misc, warn)
-    mcap = None
-    if mcap_path is not None:
-        from .io.mcap_out import DetectionsMcap
-
-        mcap, write_files = DetectionsMcap(mcap_path, overwrite=overwrite, min_score=min_score), write
+    write_files = classified_writer(out, jsonl, overwrite, min_score, kitti_misc, warn)
+    with detections_mcap(mcap_path, overwrite, min_score) as mcap:
 
         def write(item, segs):
-            ds, i = item
-            stamps = getattr(ds, "stamps_ns", None)
-            mcap.add(segs, stamps[i] if stamps else None, frame_id=getattr(ds, "sensor_frame", None))
+            if mcap is not None:
+                add_to_mcap(mcap, item, segs)
             return write_files(item, segs)
-    try:
+
         batch.run(items, item_name, outputs, load_scan, task, write, post=post)
-    finally:
-        if mcap is not None:   # the scans written so far, also after an error or Ctrl-C
+
+
+# -- the detections MCAP (--mcap of run and track) ---------------------------------------------
+
+def scan_stamp(item) -> tuple[int | None, str | None]:
+    """(stamp in ns, sensor frame id) of a (dataset, index) item, for the detections MCAP: a ROS
+    bag's message stamp and PointCloud2 ``frame_id``; None where the input has none (the MCAP then
+    places the scan 0.1 s after the one before it, in the frame ``velodyne``)."""
+    ds, i = item
+    stamps = getattr(ds, "stamps_ns", None)
+    return (stamps[i] if stamps else None), getattr(ds, "sensor_frame", None)
+
+
+def add_to_mcap(mcap, item, segs, track_ids=None) -> None:
+    """One scan's Segments into the :class:`~delis.io.mcap_out.DetectionsMcap` ``mcap``, at the
+    item's stamp and in its sensor frame (:func:`scan_stamp`)."""
+    stamp, frame_id = scan_stamp(item)
+    mcap.add(segs, stamp, track_ids, frame_id=frame_id)
+
+
+@contextmanager
+def detections_mcap(path, overwrite: bool, min_score: float = 0.0):
+    """The :class:`~delis.io.mcap_out.DetectionsMcap` of ``--mcap`` (None without ``path``), for
+    the body of a batch. An existing ``path`` is refused here, before any work, unless
+    ``overwrite``. The file is written to a temporary name and moved into place when the body
+    ends, also after an error or Ctrl-C (it then holds the scans written so far); a batch that
+    stops before its first scan is written leaves nothing (and an old file as it was)."""
+    if path is None:
+        yield None
+        return
+    from .io.mcap_out import DetectionsMcap
+
+    mcap = DetectionsMcap(path, overwrite=overwrite, min_score=min_score)
+    try:
+        yield mcap
+    except BaseException:
+        if mcap.scans:
             mcap.close()
+        else:
+            mcap.abort()
+        raise
+    mcap.close()

@@ -146,3 +146,25 @@ def test_kitti_misc_off_leaves_out_the_misc_lines_and_nothing_else(tmp_path, cli
     segs.save(tmp_path / "s", kitti_misc=False)
     assert (tmp_path / "s" / "000000.txt").read_bytes() == (nomisc / "000000.txt").read_bytes()
     assert [o.to_line() for o in segs.to_kitti(misc=False)] == (nomisc / "000000.txt").read_text().splitlines()
+
+
+def test_run_stopped_before_its_first_scan_leaves_no_mcap(tmp_path):
+    """`delis run --mcap` (here through Detector.run, the same batch): refused because the npz
+    exist, it writes no MCAP; stopped by a bad scan, it keeps an existing one as it was, even with
+    overwrite."""
+    pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
+    from delis.errors import InputError
+
+    det, scan, mcap = delis.Detector(), SAMPLE / "velodyne" / "000000.bin", tmp_path / "d.mcap"
+    det.run(scan, tmp_path / "o")
+    with pytest.raises(OutputExistsError, match="output exists"):
+        det.run(scan, tmp_path / "o", mcap=mcap)
+    assert not mcap.exists()
+    assert det.run(scan, mcap=mcap).done == 1
+    before = mcap.read_bytes()
+    bad = tmp_path / "bad.bin"
+    bad.write_bytes(b"12345")     # not a whole number of points
+    with pytest.raises(InputError):
+        det.run(bad, mcap=mcap, overwrite=True)
+    assert mcap.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.bin", "d.mcap", "o"]
