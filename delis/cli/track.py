@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 
 import click
 
 from ._common import (Batch, batch_options, class_counts, classifier_options, item_name, load_scan, parallel_options,
-                      scan_items, scan_outputs, segment_options, topic_option)
+                      refuse_stdout, scan_items, scan_outputs, segment_options, topic_option)
 
 #: the folder under --out that holds the KITTI tracking result files (TrackEval's tracker ``data/``)
 TRACKING_DIR = "kitti_tracking"
@@ -35,12 +36,16 @@ def frame_number(item, position: int) -> int:
 
 @click.command("track")
 @click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
-@click.option("--out", type=click.Path(file_okay=False), required=True,
+@click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Directory for <frame>.npz (clusters, classes, track_ids), <frame>.txt (KITTI label "
                    "format, where the scan has a calib) and kitti_tracking/<sequence>.txt (KITTI tracking "
-                   "format, what TrackEval reads).")
+                   "format, what TrackEval reads). Without it only the JSON Lines are written.")
 @click.option("--jsonl/--no-jsonl", default=True, show_default=True,
               help="One JSON object per cluster (with class, score and track_id) on stdout.")
+@click.option("--mcap", "mcap_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="Also write the detections to FILE, an MCAP that Foxglove shows (boxes, classes, scores, "
+                   "track ids: one foxglove.SceneUpdate a scan; with --offline the tracks' final classes; "
+                   "pip install 'delis[mcap]').")
 @click.option("--offline", is_flag=True,
               help="Name each track from all of its scans (the outputs are written when its sequence "
                    "ends); without it, from its scans so far, as a car driving would.")
@@ -57,7 +62,7 @@ def frame_number(item, position: int) -> int:
 @segment_options
 @batch_options
 @parallel_options
-def command(inputs, out, jsonl, offline, odometry, shape_file, topic, model_path, threads, complete_boxes, shape_model, misc_bias,
+def command(inputs, out, jsonl, mcap_path, offline, odometry, shape_file, topic, model_path, threads, complete_boxes, shape_model, misc_bias,
             min_score, kitti_misc, overwrite, skip_existing, keep_going, jobs, executor, ray_address, **opts):
     """Find, name and track the objects of a sequence of scans, in time order.
 
@@ -75,15 +80,17 @@ def command(inputs, out, jsonl, offline, odometry, shape_file, topic, model_path
     """
     if skip_existing:
         raise click.UsageError("--skip-existing would leave holes in the tracks; use --overwrite or a new --out")
+    if out is None and not jsonl and mcap_path is None:
+        raise click.UsageError("nothing to write: give --out or --mcap, or leave --jsonl on")
+    refuse_stdout(out)
     from ..api import Detector
+    from ..batch import RunTask, _DeferInterrupt, add_to_mcap, detections_mcap
     from ..errors import ConfigError
-    from ..io.tracking import write_tracking
     from ..io.segments import read_segments
-    from ..io.writers import check_writable, write_jsonl
-    from ..io.writers import write_classified
+    from ..io.tracking import write_tracking
+    from ..io.writers import check_writable, write_classified, write_jsonl
     from ..track import SequenceTracker, rename
     from ..track.ego import KissOdometry, oxts_poses
-    from ..batch import RunTask
     from .run import check_model_path
 
     check_model_path(model_path)
@@ -97,8 +104,9 @@ def command(inputs, out, jsonl, offline, odometry, shape_file, topic, model_path
         names.setdefault(sequence_key(it), sequence_name(it))
     if len(set(names.values())) != len(names):
         raise ConfigError("two inputs have sequences of the same name; give them in separate runs")
-    for n in names.values():
-        check_writable(os.path.join(out, TRACKING_DIR, f"{n}.txt"), overwrite)
+    if out is not None:
+        for n in names.values():
+            check_writable(os.path.join(out, TRACKING_DIR, f"{n}.txt"), overwrite)
 
     state: dict = {"key": None}
 
@@ -107,16 +115,22 @@ def command(inputs, out, jsonl, offline, odometry, shape_file, topic, model_path
         if st is None:
             return
         if offline:
+            # the sequence's scans again, named by their whole tracks: (item, npz path) with --out,
+            # else (item, the Segments kept in memory)
             final = st.offline_classes()
-            for npz in state["written"]:
-                segs = read_segments(npz)
+            for item, kept in state["written"]:
+                segs = read_segments(kept) if out is not None else kept
                 ids = [final.get(int(t), (c, s)) for t, c, s in zip(segs.track_ids, segs.class_ids, segs.scores)]
                 segs2 = rename(segs, [c for c, _ in ids], [s for _, s in ids])
-                write_classified(segs2, out, overwrite=True, min_score=min_score, misc=kitti_misc)
+                if out is not None:
+                    write_classified(segs2, out, overwrite=True, min_score=min_score, misc=kitti_misc)
                 if jsonl:
                     write_jsonl(segs2.records(), sys.stdout)
-        rows = st.kitti_rows(state.get("calib"), offline=offline)
-        write_tracking(os.path.join(out, TRACKING_DIR, f"{names[key]}.txt"), rows, overwrite=overwrite)
+                if mcap is not None:
+                    add_to_mcap(mcap, item, segs2, segs2.track_ids)
+        if out is not None:
+            rows = st.kitti_rows(state.get("calib"), offline=offline)
+            write_tracking(os.path.join(out, TRACKING_DIR, f"{names[key]}.txt"), rows, overwrite=overwrite)
         state["tracker"] = None
 
     def write(item, segs):
@@ -138,12 +152,24 @@ def command(inputs, out, jsonl, offline, odometry, shape_file, topic, model_path
         state["position"] += 1
         if segs2.calib is not None:
             state["calib"] = segs2.calib
-        state["written"] += write_classified(segs2, out, overwrite=overwrite, min_score=min_score, misc=kitti_misc)[:1]
-        if jsonl and not offline:
-            write_jsonl(segs2.records(), sys.stdout)
+        if out is not None:
+            npz = write_classified(segs2, out, overwrite=overwrite, min_score=min_score, misc=kitti_misc)[0]
+            if offline:
+                state["written"].append((item, npz))
+        elif offline:   # no npz to read back: keep what the renaming and the records need
+            state["written"].append((item, dataclasses.replace(segs2, labels=segs2.labels[:0], points=segs2.points[:0])))
+        if not offline:
+            if jsonl:
+                write_jsonl(segs2.records(), sys.stdout)
+            if mcap is not None:
+                add_to_mcap(mcap, item, segs2, segs2.track_ids)
         return class_counts(segs2)
 
     batch = Batch(overwrite, False, keep_going, jobs, executor, ray_address)
-    batch.run(items, item_name, scan_outputs(out), load_scan, RunTask(det), write)
-    finish_sequence()
+    # online, each scan goes to the MCAP as it is written; offline, a sequence's scans go when it
+    # ends, with their tracks' final classes (after an error or Ctrl-C it holds the sequences done)
+    with detections_mcap(mcap_path, overwrite, min_score) as mcap:
+        batch.run(items, item_name, scan_outputs(out), load_scan, RunTask(det), write)
+        with _DeferInterrupt():   # the last sequence's files, whole
+            finish_sequence()
     batch.finish()

@@ -359,3 +359,32 @@ def test_run_mcap_option_writes_the_scans_stamps_and_frame(tmp_path):
         assert np.allclose([e["cubes"][0]["pose"]["position"][a] for a in "xyz"], r["box"]["center"], atol=6e-4)
     code, _, err = delis("run", path, "--mcap", out)
     assert code == 3 and "output exists" in err
+
+
+@pytest.mark.slow
+def test_track_mcap_option_writes_the_bag_s_stamps_and_frame_with_track_ids(tmp_path):
+    pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
+    from mcap.reader import make_reader
+
+    # one scene three times (a parked sensor): each cluster keeps its track
+    msgs = [(T0 + i * 10**8, cloud_msg(synthetic_scan(0), T0 + i * 10**8, frame="os_sensor"), PC2) for i in range(3)]
+    path = write_bag(tmp_path / "b", "sqlite3", {"/points": msgs})
+    out = tmp_path / "det.mcap"
+    code, jl, err = delis("track", path, "--mcap", out)
+    assert code == 0, err
+    records = [json.loads(line) for line in jl.splitlines()]
+    with open(out, "rb") as f:
+        got = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages()]
+    assert [t for t, _ in got] == [t for t, _, _ in msgs]
+    t2 = T0 + 2 * 10**8
+    assert {str(e["timestamp"]) for e in got[2][1]["entities"]} == {str({"sec": t2 // 10**9, "nsec": t2 % 10**9})}
+    ents = [e for _, u in got for e in u["entities"]]
+    assert len(ents) == len(records) and {e["frame_id"] for e in ents} == {"os_sensor"}
+    for e, r in zip(ents, records):
+        meta = {m["key"]: m["value"] for m in e["metadata"]}
+        assert (meta["frame"], meta["class"], int(meta["track"])) == (r["frame"], r["class"], r["track_id"])
+        assert e["id"] == f"track/{r['track_id']}"
+    ids = [{e["id"] for e in u["entities"]} for _, u in got]
+    assert ids[0] == ids[1] == ids[2]
+    code, _, err = delis("track", path, "--mcap", out)
+    assert code == 3 and "output exists" in err
