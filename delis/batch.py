@@ -430,8 +430,9 @@ def run_scans(det, items: list, batch: Batch, out: str | None, jsonl=None, min_s
 
 def scan_stamp(item) -> tuple[int | None, str | None]:
     """(stamp in ns, sensor frame id) of a (dataset, index) item, for the detections MCAP: a ROS
-    bag's message stamp and PointCloud2 ``frame_id``; None where the input has none (the MCAP then
-    places the scan 0.1 s after the one before it, in the frame ``velodyne``)."""
+    bag's message stamp and PointCloud2 ``frame_id``, a raw drive's Velodyne timestamp (the
+    dataset's ``stamps_ns``); None where the input has none (the MCAP then places the scan 0.1 s
+    after the one before it, in the frame ``velodyne``)."""
     ds, i = item
     stamps = getattr(ds, "stamps_ns", None)
     return (stamps[i] if stamps else None), getattr(ds, "sensor_frame", None)

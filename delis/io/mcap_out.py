@@ -14,7 +14,8 @@ of the previous scan, then adds one entity per cluster:
 An entity's id is ``track/<id>`` where tracked (Foxglove then keeps one object across scans),
 else ``<frame>/<cluster>``. Coordinates are the Velodyne frame's, in the ``frame_id`` given (a
 ROS bag's own PointCloud2 frame, so that the boxes sit on the cloud when both files are open).
-Log times are the scans' stamps (a ROS bag's), else 0.1 s apart from 0 (KITTI's 10 Hz).
+Log times are the scans' stamps (a ROS bag's; a raw drive's ``velodyne_points/timestamps.txt``),
+else 0.1 s apart from 0 (KITTI's 10 Hz).
 
 The file is written to a temporary name and renamed on :meth:`DetectionsMcap.close`.
 """

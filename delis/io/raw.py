@@ -2,7 +2,9 @@
 
 pykitti reads the scans and the calib; it has no parser for ``tracklet_labels.xml``, so
 :func:`read_tracklets` is ours. Tracklet poses are already in the Velodyne frame: ``tx ty tz``
-is the bottom centre of the box, ``rz`` the yaw; ``h w l`` are per tracklet.
+is the bottom centre of the box, ``rz`` the yaw; ``h w l`` are per tracklet. The scans' times
+(``stamps_ns``, for the detections MCAP) are read from ``velodyne_points/timestamps.txt`` to the
+nanosecond, as UTC, as kitti2mcap reads them (pykitti keeps microseconds, and only the oxts').
 """
 
 from __future__ import annotations
@@ -21,6 +23,27 @@ from .base import Calib, Dataset, Scan
 from .kitti import read_velodyne
 
 _DRIVE = re.compile(r"^(\d{4}_\d{2}_\d{2})_drive_(\d{4})_(sync|extract)$")
+
+
+def read_velo_stamps(path: str | os.PathLike, stems: list[str]) -> list[int] | None:
+    """ns since the epoch of each scan (named by its file's number ``stems``) from the lines of a
+    drive's ``velodyne_points/timestamps.txt`` (``2011-09-26 13:02:25.951199337``, read as UTC, as
+    kitti2mcap does); None when the file is missing, or lacks or garbles a line a scan needs."""
+    from datetime import datetime, timezone
+
+    try:
+        with open(path) as f:
+            lines = f.read().splitlines()
+        out = []
+        for stem in stems:
+            day, _, frac = lines[int(stem)].strip().partition(".")
+            sec = int(datetime.strptime(day, "%Y-%m-%d %H:%M:%S").replace(tzinfo=timezone.utc).timestamp())
+            if not frac.isdigit():
+                return None
+            out.append(sec * 1_000_000_000 + int(frac.ljust(9, "0")[:9]))
+    except (OSError, IndexError, ValueError):
+        return None
+    return out
 
 
 def is_raw_drive(p: Path) -> bool:
@@ -153,6 +176,8 @@ class RawDrive(Dataset):
         if not self.paths:
             raise InputError("raw drive has no velodyne_points/data/*.bin scans", root)
         self.frames = [f"{p.name}_{Path(f).stem}" for f in self.paths]
+        self.stamps_ns = read_velo_stamps(p / "velodyne_points" / "timestamps.txt",
+                                          [Path(f).stem for f in self.paths])
         c = self.data.calib
         self.calib = Calib(np.asarray(c.P_rect_20), np.asarray(c.R_rect_00)[:3, :3],
                            np.asarray(c.T_cam0_velo_unrect)[:3, :4], str(p.parent / "calib_velo_to_cam.txt"))

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, synthetic_scan
+from conftest import SAMPLE, small_drive, synthetic_scan
 from test_track import small_tracking
 
 pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
@@ -173,3 +173,36 @@ def test_ctrl_c_in_track_keeps_the_scans_written_in_a_whole_mcap(tmp_path):
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
     assert not [n.name for n in tmp_path.iterdir() if n.name.startswith(".")]     # no .part left
     assert_mcap_matches_npz(read_mcap(det), out)     # every scan written, and only those
+
+
+def test_raw_drive_stamps_are_the_velodyne_timestamps_to_the_ns(tmp_path):
+    from delis.io.raw import read_velo_stamps
+
+    f = tmp_path / "timestamps.txt"
+    f.write_text("2011-09-26 13:02:25.951199337\n2011-09-26 13:02:26.054281661\n2011-09-26 13:02:26.5\n")
+    assert read_velo_stamps(f, ["0000000000", "0000000002"]) == [1317042145951199337, 1317042146500000000]
+    assert read_velo_stamps(f, ["0000000003"]) is None                  # no line for the scan
+    assert read_velo_stamps(tmp_path / "none.txt", ["0000000000"]) is None
+    f.write_text("2011-09-26 13:02:25.9511x\n")
+    assert read_velo_stamps(f, ["0000000000"]) is None
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_run_and_track_mcap_of_a_raw_drive_keep_its_velodyne_times(tmp_path):
+    from datetime import datetime, timezone
+
+    drive = small_drive(tmp_path / "kitti", 3)
+    lines = (drive / "velodyne_points" / "timestamps.txt").read_text().splitlines()[:3]
+    want = [int(datetime.strptime(x[:19], "%Y-%m-%d %H:%M:%S").replace(tzinfo=timezone.utc).timestamp()) * 10**9
+            + int(x[20:29]) for x in lines]
+    assert want[0] == 1317042145951199337     # 2011-09-26 13:02:25.951199337, as kitti2mcap stamps it
+    for cmd in ("run", "track"):
+        det = tmp_path / f"{cmd}.mcap"
+        code, _, err = delis(cmd, drive, "--mcap", det, "--no-jsonl")
+        assert code == 0, err
+        got = read_mcap(det)
+        assert [t for t, _ in got] == want
+        e = got[1][1]["entities"][0]
+        assert e["timestamp"] == {"sec": want[1] // 10**9, "nsec": want[1] % 10**9} and e["frame_id"] == "velodyne"
+        assert ("track" in meta(e)) == (cmd == "track")
