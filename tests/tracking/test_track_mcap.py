@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE, small_drive, synthetic_scan
-from test_track import small_tracking
+from test_track import CALIB, small_tracking
 
 pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
 
@@ -121,6 +121,32 @@ def test_track_offline_mcap_without_out_has_the_final_classes_of_the_jsonl(tmp_p
     assert code == 0 and jl2 == jl, err
     code, _, err = delis("track", SAMPLE, "--no-jsonl")
     assert code == 2 and "nothing to write" in err
+
+
+@pytest.mark.slow
+def test_track_offline_mcap_of_two_sequences_has_each_in_turn_with_its_final_classes(tmp_path):
+    root = tmp_path / "training"
+    (root / "calib").mkdir(parents=True)
+    for seq in ("0003", "0004"):
+        (root / "velodyne" / seq).mkdir(parents=True)
+        (root / "calib" / f"{seq}.txt").write_text(CALIB)
+        for f in range(2):     # one scene twice a sequence, another in each sequence
+            synthetic_scan(int(seq)).tofile(root / "velodyne" / seq / f"{f:06d}.bin")
+    out, det = tmp_path / "out", tmp_path / "det.mcap"
+    code, jl, err = delis("track", root, "--out", out, "--offline", "--mcap", det)
+    assert code == 0, err
+    got = read_mcap(det)
+    assert_mcap_matches_npz(got, out)
+    assert [meta(u["entities"][0])["frame"] for _, u in got] == ["0003_000000", "0003_000001",
+                                                                  "0004_000000", "0004_000001"]
+    recs = [json.loads(line) for line in jl.splitlines()]
+    ents = [e for _, u in got for e in u["entities"]]
+    assert [(r["frame"], r["cluster"], r["track_id"], r["class"]) for r in recs] == \
+        [(meta(e)["frame"], int(meta(e)["cluster"]), int(meta(e)["track"]), meta(e)["class"]) for e in ents]
+    for i in (0, 2):       # the scene again: the same tracks, named alike
+        assert [e["id"] for e in got[i][1]["entities"]] == [e["id"] for e in got[i + 1][1]["entities"]]
+        assert [meta(e)["class"] for e in got[i][1]["entities"]] == [meta(e)["class"] for e in got[i + 1][1]["entities"]]
+    assert sorted(p.name for p in (out / "kitti_tracking").iterdir()) == ["0003.txt", "0004.txt"]
 
 
 @pytest.mark.slow
