@@ -61,3 +61,56 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* cluster_bounds(p, labels, counts, lo, hi)
+ * p (n, 3) float64; labels (n,) int64 (below 0: no cluster; else below k); writes per cluster
+ * (k = len(counts)): counts int64 its points, lo hi (k, 3) float64 the smallest and largest
+ * coordinate (+inf and -inf for a cluster without points). One pass, no sort (the size and
+ * extent filters of delis/segment/__init__.py). */
+PyObject *py_cluster_bounds(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_l, *o_c, *o_lo, *o_hi;
+    Py_buffer *bp, *bl, *bc, *blo, *bhi;
+    args_t A = {"cluster_bounds", 0};
+    if (!PyArg_ParseTuple(args, "OOOOO", &o_p, &o_l, &o_c, &o_lo, &o_hi)) return NULL;
+    if (!(bp = arg(&A, o_p, F64, 0, "p")) || !(bl = arg(&A, o_l, I64, 0, "labels")) ||
+        !(bc = arg(&A, o_c, I64, 1, "counts")) || !(blo = arg(&A, o_lo, F64, 1, "lo")) ||
+        !(bhi = arg(&A, o_hi, F64, 1, "hi")))
+        goto fail;
+    {
+        Py_ssize_t n = bl->len / 8, k = bc->len / 8;
+        if (bp->len != n * 24 || blo->len != k * 24 || bhi->len != k * 24) {
+            PyErr_SetString(PyExc_ValueError, "cluster_bounds: array sizes do not agree");
+            goto fail;
+        }
+        const double *p = (const double *)bp->buf;
+        const int64_t *lab = (const int64_t *)bl->buf;
+        int64_t *cnt = (int64_t *)bc->buf;
+        double *lo = (double *)blo->buf, *hi = (double *)bhi->buf;
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (lab[i] >= k) {
+                PyErr_SetString(PyExc_ValueError, "cluster_bounds: a label beyond the clusters");
+                goto fail;
+            }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t c = 0; c < k; c++) {
+            cnt[c] = 0;
+            for (int d = 0; d < 3; d++) { lo[3 * c + d] = INFINITY; hi[3 * c + d] = -INFINITY; }
+        }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c = lab[i];
+            if (c < 0) continue;
+            cnt[c]++;
+            for (int d = 0; d < 3; d++) {
+                double v = p[3 * i + d];
+                if (v < lo[3 * c + d]) lo[3 * c + d] = v;
+                if (v > hi[3 * c + d]) hi[3 * c + d] = v;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

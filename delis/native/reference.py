@@ -19,6 +19,7 @@ kernel                 reference                   used by
 ``lshape_scores``      :func:`lshape_scores`       delis/boxes.py
 ``tree_raw``           :func:`tree_raw`            delis/classify/shape.py
 ``lexsort_groups``     :func:`lexsort_groups`      delis/clusters.py (resampling)
+``cluster_bounds``     :func:`cluster_bounds`      delis/segment/__init__.py (the size filters)
 ``context_sums``       :func:`context_sums`        delis/context.py
 ``context_rings``      :func:`context_rings`       delis/context.py
 =====================  ==========================  =============================================
@@ -265,6 +266,17 @@ def tree_raw(X: np.ndarray, a: dict) -> np.ndarray:
 def lexsort_groups(groups: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """(N,) indices sorted by group, then key, then index (``lexsort_groups``)."""
     return np.lexsort((keys, groups))
+
+
+def cluster_bounds(p: np.ndarray, labels: np.ndarray, k: int):
+    """(counts (k,), lo (k, 3), hi (k, 3)) of the points (n, 3) of each cluster 0..k-1 (labels
+    below 0: none; ``cluster_bounds``); +inf / -inf bounds for a cluster without points."""
+    sel = labels >= 0
+    lab, q = labels[sel], p[sel]
+    lo, hi = np.full((k, 3), np.inf), np.full((k, 3), -np.inf)
+    np.minimum.at(lo, lab, q)
+    np.maximum.at(hi, lab, q)
+    return np.bincount(lab, minlength=k), lo, hi
 
 
 # --- the scan context --------------------------------------------------------------------------

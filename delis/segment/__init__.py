@@ -96,26 +96,29 @@ def segment_unfiltered(xyz: np.ndarray, cfg: SegmentConfig = SegmentConfig()) ->
 
 
 def filter_clusters(xyz: np.ndarray, labels: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
-    """Drop clusters outside the point-count and extent bounds; renumber the rest 0..K-1."""
+    """Drop clusters outside the point-count and extent bounds; renumber the rest 0..K-1.
+
+    Ids with gaps are first renumbered in order (as ``np.unique`` would). Counts and bounds come
+    from one compiled pass (``delis._native.cluster_bounds``)."""
+    from .._native import cluster_bounds
+
     valid = labels >= 0
     if not valid.any():
         return np.full(len(labels), -1, dtype=np.int32)
-    inv = labels[valid]
-    counts = np.bincount(inv)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    k = int(lab.max()) + 1
+    counts, lo, hi = np.empty(k, np.int64), np.empty((k, 3)), np.empty((k, 3))
+    cluster_bounds(np.ascontiguousarray(xyz[:, :3], dtype=np.float64), lab, counts, lo, hi)
     if not counts.all():  # ids with gaps (hdbscan's are 0..k-1 too, but be safe): renumber
-        _, inv = np.unique(inv, return_inverse=True)
-        counts = np.bincount(inv)
-    k = len(counts)
-    order = np.argsort(inv.astype(np.int16) if k < 2 ** 15 else inv, kind="stable")
-    starts = np.r_[0, np.cumsum(counts)[:-1]]
-    pts = xyz[np.flatnonzero(valid)[order]]  # one gather, not two
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
+        present = counts > 0
+        lab = np.where(valid, (np.cumsum(present) - 1)[np.maximum(lab, 0)], -1)
+        counts, lo, hi = counts[present], lo[present], hi[present]
+        k = len(counts)
     ext = hi - lo
     keep = ((counts >= cfg.min_points) & (counts <= cfg.max_points) & (ext.max(1) >= cfg.min_extent)
             & (ext[:, :2].max(1) <= cfg.max_extent) & (ext[:, 2] <= cfg.max_height))
     new_id = np.full(k, -1, dtype=np.int32)
     new_id[keep] = np.arange(int(keep.sum()), dtype=np.int32)
     out = np.full(len(labels), -1, dtype=np.int32)
-    out[valid] = new_id[inv]
+    out[valid] = new_id[lab[valid]]
     return out

@@ -211,6 +211,30 @@ def test_lexsort_groups_is_numpys_lexsort():
         assert np.array_equal(out, ref.lexsort_groups(g, key))
 
 
+def test_cluster_bounds_are_numpys_and_the_filter_renumbers_gaps():
+    from delis.segment import SegmentConfig, filter_clusters
+
+    pts = _clumps(2)
+    rng = np.random.default_rng(2)
+    labels = rng.integers(-1, 30, len(pts)) * 3   # ids 0, 3, 6, ...: gaps; -3: no cluster
+    labels[labels < 0] = -1
+    k = int(labels.max()) + 1
+    counts, lo, hi = np.empty(k, np.int64), np.empty((k, 3)), np.empty((k, 3))
+    _native.cluster_bounds(pts, labels, counts, lo, hi)
+    want = ref.cluster_bounds(pts, labels, k)
+    assert np.array_equal(counts, want[0]) and np.array_equal(lo, want[1]) and np.array_equal(hi, want[2])
+    ids, n = np.unique(labels[labels >= 0], return_counts=True)
+    cfg = SegmentConfig(min_points=int(np.median(n)), max_extent=30.0, max_height=30.0)
+    out = filter_clusters(pts, labels, cfg)
+    # the kept clusters are those of enough points, numbered 0.. in the order of their old ids
+    kept = ids[n >= cfg.min_points]
+    assert 0 < len(kept) < len(ids)
+    expect = np.full(len(pts), -1)
+    for new, old in enumerate(kept):
+        expect[labels == old] = new
+    assert np.array_equal(out, expect)
+
+
 def _context_both(monkeypatch, points, labels, ground, k):
     """context_features with the compiled steps and with the numpy references."""
     import delis.context as C
