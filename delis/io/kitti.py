@@ -209,13 +209,14 @@ def velo_box_to_object(box: np.ndarray, calib: Calib, type_: str, score: float |
 
 
 def velo_boxes_to_objects(boxes: np.ndarray, calib: Calib, types, scores=None,
-                          image_size: tuple[int, int] = KITTI_IMAGE_SIZE) -> list[KittiObject]:
+                          image_size: tuple[int, int] = KITTI_IMAGE_SIZE, drop_empty: bool = False) -> list[KittiObject]:
     """Velodyne boxes (M, 7) -> M KITTI label objects in the camera frame.
 
     The 2D box is the projection of each box's 8 corners through P2, clipped to the image
     (width, height). Truncation and occlusion are unknown for a prediction and written as -1.
     Alpha is ``rotation_y - atan2(x, z)`` of the box's bottom centre. A box wholly behind the
-    camera gets an empty 2D box (0 0 0 0); callers that write KITTI results should drop those.
+    camera gets an empty 2D box (0 0 0 0); callers that write KITTI results should drop those
+    (``drop_empty``: not returned, so M or fewer objects).
     """
     from ..geometry import box_corners
 
@@ -237,19 +238,23 @@ def velo_boxes_to_objects(boxes: np.ndarray, calib: Calib, types, scores=None,
     lo = np.clip(uv.min(1), 0, [W - 1, H - 1])
     hi = np.clip(uv.max(1), 0, [W - 1, H - 1])
     fast = {int(k): j for j, k in enumerate(np.flatnonzero(front))}
+    # Python floats once for all boxes (the same values as float() of each element)
+    lo_l, hi_l, bottom_l, alpha_l, ry_l, b_l = lo.tolist(), hi.tolist(), bottom.tolist(), alpha.tolist(), ry.tolist(), b.tolist()
     out = []
     for k in range(len(b)):
-        if k in fast:
-            (x1, y1), (x2, y2) = lo[fast[k]], hi[fast[k]]
-            bbox = (0.0, 0.0, 0.0, 0.0) if x2 <= x1 or y2 <= y1 else (float(x1), float(y1), float(x2), float(y2))
+        j = fast.get(k)
+        if j is not None:
+            (x1, y1), (x2, y2) = lo_l[j], hi_l[j]
+            bbox = (0.0, 0.0, 0.0, 0.0) if x2 <= x1 or y2 <= y1 else (x1, y1, x2, y2)
         elif behind[k]:
             bbox = (0.0, 0.0, 0.0, 0.0)
         else:
             bbox = project_box_2d(corners[k], calib, image_size)
-        out.append(KittiObject(str(types[k]), -1.0, -1, float(alpha[k]), bbox,
-                               (float(b[k, 5]), float(b[k, 4]), float(b[k, 3])),
-                               tuple(float(v) for v in bottom[k]), float(ry[k]),
-                               None if scores is None else float(scores[k])))
+        if drop_empty and not (bbox[2] > bbox[0] and bbox[3] > bbox[1]):
+            continue
+        bk = b_l[k]
+        out.append(KittiObject(str(types[k]), -1.0, -1, alpha_l[k], bbox, (bk[5], bk[4], bk[3]), tuple(bottom_l[k]),
+                               ry_l[k], None if scores is None else float(scores[k])))
     return out
 
 

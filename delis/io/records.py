@@ -50,9 +50,8 @@ def kitti_objects(segments, min_score: float = 0.0, misc: bool = True) -> list:
         keep &= np.asarray(segments.class_names)[np.asarray(segments.class_ids, dtype=np.int64)] != "Misc"
     keep = np.flatnonzero(keep)
     names = [str(segments.class_names[segments.class_ids[k]]) for k in keep]
-    objs = velo_boxes_to_objects(np.asarray(segments.boxes, np.float64)[keep], calib, names,
-                                 np.asarray(segments.scores, dtype=np.float64)[keep])
-    return [o for o in objs if o.bbox[2] > o.bbox[0] and o.bbox[3] > o.bbox[1]]
+    return velo_boxes_to_objects(np.asarray(segments.boxes, np.float64)[keep], calib, names,
+                                 np.asarray(segments.scores, dtype=np.float64)[keep], drop_empty=True)
 
 
 def cluster_file_records(clusters, probs: np.ndarray, classes, source: str) -> list[dict]:
