@@ -97,14 +97,13 @@ OPTIONS: tuple[Option, ...] = (
            choices=("sectors", "z", "none")),
     Option("z_cut", "ground", "z_cut", float, "For --ground z: points below this z are ground, m."),
     Option("sensor_height", "ground", "sensor_height", float, "The sensor's height above the road, m, or auto: "
-                                                              "found in each scan. A scan whose road lies "
-                                                              "more than --mount-tolerance from 1.73 m below the "
-                                                              "sensor (or one of a given height) is shifted in z "
-                                                              "inside delis, so that the defaults' heights hold; "
+                                                              "found in each scan. Every scan is shifted in z "
+                                                              "inside delis so that its road lies 1.73 m below "
+                                                              "the sensor, as the defaults' heights assume; "
                                                               "the outputs stay in the scan's frame.",
            choices=("auto",)),
-    Option("mount_tolerance", "ground", "mount_tolerance", float, "--sensor-height auto: a found height within "
-                                                                  "this of 1.73 m is left alone, m."),
+    Option("mount_tolerance", "ground", "mount_tolerance", float, "--sensor-height auto: a found height further "
+                                                                  "than this from 1.73 m is warned of, m."),
     Option("ground_distance", "ground", "distance", float, "For --ground sectors: height above the fitted plane "
                                                            "still taken as ground, m."),
     Option("min_range", "crop", "min_range", float, "Drop points nearer than this (BEV), m."),

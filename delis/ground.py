@@ -37,11 +37,11 @@ class GroundConfig:
     profile_height: the sensor's height above the road that every height option and the trained
         models are written for, metres (KITTI: 1.73).
     sensor_height: the scan's sensor height above the road: ``"auto"`` (default) finds it in each
-        scan (:func:`mounting`), and a scan whose road lies more than ``mount_tolerance`` from
-        ``profile_height`` below the sensor is shifted in z by the difference; a number (metres)
-        shifts every scan by ``sensor_height - profile_height`` (1.73: never).
-    mount_tolerance: the largest difference of the found height from ``profile_height`` that is
-        left alone (no shift, no warning), metres.
+        scan (:func:`mounting`) and shifts the scan in z so that its road lies ``profile_height``
+        below the sensor; a number (metres) shifts every scan by ``sensor_height -
+        profile_height`` (1.73: never).
+    mount_tolerance: a found height further than this from ``profile_height`` is warned of
+        (:class:`~delis.errors.MountingWarning`: another mounting?), metres.
     n_sectors, n_rings, max_range: the polar grid; rings grow with range (square-root spacing).
     n_lowest, seed_band: seeds are points within seed_band of the mean z of the n_lowest lowest.
     distance: points within this height of their bin's plane are ground, metres.
@@ -207,10 +207,11 @@ def _median(a: np.ndarray):
 def mount_offset(cfg: GroundConfig, found: float | None) -> float:
     """Metres added to every z of a scan so that its road lies ``profile_height`` below the
     sensor: ``sensor_height - profile_height`` for a given height; for ``"auto"``, the found
-    height (:func:`mounting`) minus ``profile_height`` where they differ by more than
-    ``mount_tolerance``, else 0 (and 0 where none was found)."""
+    height (:func:`mounting`) minus ``profile_height`` (0 where none was found). Every scan is
+    shifted by its own found height, also one near the profile's: a scan and the same scan
+    from a sensor mounted higher are then seen alike, to the float."""
     if cfg.sensor_height == "auto":
-        if found is None or not np.isfinite(found) or abs(found - cfg.profile_height) <= cfg.mount_tolerance:
+        if found is None or not np.isfinite(found):
             return 0.0
         return float(found) - cfg.profile_height
     return float(cfg.sensor_height) - cfg.profile_height

@@ -57,11 +57,11 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
     file; a scan with no finite point is an :class:`InputError`. ``timings``, when given, gets
     the seconds spent in each stage.
 
-    The road's height under the sensor is found in the scan (:func:`delis.ground.mounting`); where
-    it lies more than ``cfg.ground.mount_tolerance`` from ``profile_height`` (1.73 m) below it, or
-    where ``cfg.ground.sensor_height`` gives another height, the stages up to the context see the
-    scan shifted in z by :func:`delis.ground.mount_offset`, so that every height they assume holds
-    (with a :class:`MountingWarning` when the height was found). The clusters' centroids, boxes
+    The road's height under the sensor is found in the scan (:func:`delis.ground.mounting`), or
+    given by ``cfg.ground.sensor_height``; the stages up to the context see the scan shifted in z
+    by :func:`delis.ground.mount_offset`, so that the road lies ``profile_height`` (1.73 m) below
+    the sensor and every height they assume holds (with a :class:`MountingWarning` when a found
+    height lies more than ``cfg.ground.mount_tolerance`` from it). The clusters' centroids, boxes
     and points stay in the scan's frame, and ``z_offset`` records the shift for the classifier. A
     scan almost all beyond ``cfg.crop.max_range`` or within 1 m gets a :class:`UnitsWarning`.
     """
@@ -85,7 +85,7 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
     dz = mount_offset(cfg.ground, found.height)
     shifted = pts
     if dz:
-        if cfg.ground.sensor_height == "auto":
+        if cfg.ground.sensor_height == "auto" and abs(dz) > cfg.ground.mount_tolerance:
             warnings.warn(f"{scan.path}: the road lies {found.height:.2f} m below the sensor, not the "
                           f"{cfg.ground.profile_height:.2f} m the defaults assume (mounting height?); its heights "
                           f"were shifted by {dz:+.2f} m inside delis, the outputs stay in the scan's frame "

@@ -47,14 +47,13 @@ def test_mounting_finds_the_road_of_the_synthetic_scan_and_of_it_shifted():
     assert np.isnan(m.height)
 
 
-def test_mount_offset_shifts_only_beyond_the_tolerance_or_when_told():
+def test_mount_offset_brings_the_found_road_to_the_profile_height_or_to_the_given_one():
     auto = GroundConfig()
-    assert mount_offset(auto, 1.73 + 0.29) == 0.0 and mount_offset(auto, 1.73 - 0.29) == 0.0
+    assert mount_offset(auto, 1.73 + 0.29) == pytest.approx(0.29) and mount_offset(auto, 1.73 - 0.29) == pytest.approx(-0.29)
     assert mount_offset(auto, 2.96) == pytest.approx(SHIFT)
-    assert mount_offset(auto, float("nan")) == 0.0
+    assert mount_offset(auto, float("nan")) == 0.0 and mount_offset(auto, None) == 0.0
     assert mount_offset(GroundConfig(sensor_height=1.73), 2.96) == 0.0
     assert mount_offset(GroundConfig(sensor_height=2.0), 1.73) == pytest.approx(0.27)
-    assert mount_offset(GroundConfig(mount_tolerance=0.05), 1.80) == pytest.approx(0.07)
 
 
 def test_the_synthetic_scan_shifted_gives_the_same_clusters_shifted_and_a_warning():
@@ -62,7 +61,8 @@ def test_the_synthetic_scan_shifted_gives_the_same_clusters_shifted_and_a_warnin
     a, wa = run(segment_scan, Scan("0", "a.bin", p))
     b, wb = run(segment_scan, Scan("0", "b.bin", shifted(p)))
     assert MountingWarning not in wa and MountingWarning in wb and UnitsWarning not in wa + wb
-    assert a.z_offset is None and float(b.z_offset) == pytest.approx(SHIFT, abs=0.03)
+    # each brought to its own road: the same shift but for the found heights' difference
+    assert abs(float(a.z_offset)) < 0.03 and float(b.z_offset) - float(a.z_offset) == pytest.approx(SHIFT, abs=1e-3)
     assert np.array_equal(a.labels, b.labels)
     # in the scan's own frame: shifted by exactly the offset
     assert np.allclose(b.centroids, a.centroids - [0, 0, SHIFT], atol=1e-4)
@@ -113,8 +113,8 @@ def test_kitti_frames_shifted_up_give_the_same_named_objects():
         b, wb = run(det.detect, shifted(p), frame=f.stem)
         assert wa == [] and wb == [MountingWarning], (f.stem, wa, wb)
         na, nb = named(a), named(b)
-        # within one object per scan
-        assert abs(sum(na.values()) - sum(nb.values())) <= 1, (f.stem, na, nb)
+        # within one object per scan, counted class by class
+        assert sum(abs(na[k] - nb[k]) for k in ("Car", "Pedestrian", "Cyclist")) <= 1, (f.stem, na, nb)
         before += na
         after += nb
     for k in ("Car", "Pedestrian", "Cyclist"):
@@ -124,7 +124,7 @@ def test_kitti_frames_shifted_up_give_the_same_named_objects():
 @pytest.mark.realdata
 def test_a_kitti_frame_with_its_sensor_height_given_gives_the_clusters_shifted():
     p = np.fromfile(need(OBJECT_ROOT) / "velodyne" / "000002.bin", np.float32).reshape(-1, 4)
-    a = segment_scan(Scan("0", "a", p))
+    a = segment_scan(Scan("0", "a", p), delis.Detector(sensor_height=1.73).config)
     b, w = run(segment_scan, Scan("0", "b", shifted(p)), delis.Detector(sensor_height=1.73 + SHIFT).config)
     assert w == [] and float(b.z_offset) == pytest.approx(SHIFT)
     # the same clusters but for float rounding at a few thresholds: nearly every centroid has its

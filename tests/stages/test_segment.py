@@ -95,6 +95,27 @@ def test_build_segments_resamples_and_keeps_labels_consistent():
     assert np.array_equal(s.raw_points, s2.raw_points)        # same seed, same draw
 
 
+def test_a_clusters_draw_does_not_depend_on_the_other_clusters():
+    """Resampling draws each cluster from its own stream (seed, size, point order): taking one
+    cluster out of a scan leaves the others' resampled points as they were."""
+    rng = np.random.default_rng(4)
+    sizes = [300, 90, 500, 40, 1000]
+    pts = np.concatenate([rng.normal(i * 5, 0.3, (n, 3)) for i, n in enumerate(sizes)])
+    labels = np.repeat(np.arange(len(sizes)), sizes).astype(np.int32)
+    cfg = SampleConfig(n_points=128, min_points=10)
+    full = build_segments(pts, labels, cfg, seed=7)
+    drop = labels.copy()
+    drop[labels == 1] = -1
+    less = build_segments(pts, np.where(drop > 1, drop - 1, drop), cfg, seed=7)
+    assert len(less) == 4
+    assert np.array_equal(less.raw_points[0], full.raw_points[0])
+    assert np.array_equal(less.raw_points[1:], full.raw_points[2:])
+    other = build_segments(pts, labels, cfg, seed=8)
+    assert not np.array_equal(other.raw_points[0], full.raw_points[0])   # another seed, another draw
+    # two clusters of one size draw the same places in their own points, not the same points
+    assert len(np.unique(full.raw_points[4], axis=0)) == 128
+
+
 def test_fit_box_recovers_an_oriented_box():
     rng = np.random.default_rng(1)
     b = np.array([3.0, -2.0, -0.9, 4.2, 1.7, 1.5, 0.6])
