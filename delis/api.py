@@ -110,7 +110,7 @@ class Detector:
     def __init__(self, model: str | os.PathLike | None = None, *, threads: int | None = None,
                  misc_bias: float | None = None, complete_boxes: bool = True,
                  shape_model: bool | str | os.PathLike = True, **options):
-        from .config import BY_NAME, OptionError, pipeline_config
+        from .config import BY_NAME, OptionError, option_values, pipeline_config
 
         unknown = sorted(set(options) - set(BY_NAME))
         if unknown:
@@ -120,8 +120,9 @@ class Detector:
         self.model = None if model is None else os.fspath(model)
         self.threads, self.misc_bias, self.complete_boxes = threads, misc_bias, bool(complete_boxes)
         self.shape_model = shape_model if isinstance(shape_model, bool) else os.fspath(shape_model)
-        self.options = {k: options.get(k, o.default) for k, o in BY_NAME.items()}
-        self._given = {k: v for k, v in options.items() if v != BY_NAME[k].default}
+        self.options = option_values(self.config)   # the sensor's defaults filled in
+        self._given = {k: (os.fspath(v) if isinstance(v, os.PathLike) else v) for k, v in options.items()
+                       if v is not None and v != BY_NAME[k].default}
         self._classifier = None
         self._model_bytes: bytes | None = None   # the checkpoint's bytes, in a copy unpickled elsewhere
 

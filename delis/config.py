@@ -40,7 +40,8 @@ def _context_config():
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """All stage options. ``seed`` drives the resampling."""
+    """All stage options. ``seed`` drives the resampling; ``sensor`` names the profile that set the
+    sensor-dependent defaults (:data:`SENSOR_OPTIONS`)."""
 
     ground: GroundConfig = field(default_factory=GroundConfig)
     crop: CropConfig = field(default_factory=CropConfig)
@@ -48,6 +49,9 @@ class PipelineConfig:
     sample: SampleConfig = field(default_factory=SampleConfig)
     context: ContextConfig = field(default_factory=_context_config)
     seed: int = 0
+    #: the sensor profile the sensor-dependent defaults were taken from (:mod:`delis.sensors`):
+    #: a built-in name or a profile file's path
+    sensor: str = "hdl64"
 
 
 #: The dataclass of each section of :class:`PipelineConfig` that options set.
@@ -93,6 +97,11 @@ class Option:
 
 OPTIONS: tuple[Option, ...] = (
     Option("seed", "", "seed", int, "Seed for the resampling.", minimum=0),
+    Option("sensor", "", "sensor", str, "The LiDAR: hdl64 (KITTI's Velodyne HDL-64E), hdl32, vlp16, os1-64, "
+                                        "os1-128, or a .json/.toml profile file (beam elevations, columns, "
+                                        "max_range, mount_height). It sets the defaults of the options marked "
+                                        "'the sensor's' (the segmenter's reach, from the ring spacing) and the "
+                                        "context's range image; an option given wins (docs/sensors.md)."),
     Option("ground", "ground", "method", str, "Ground removal: plane per polar sector (slopes), DELIS's z cut, or none.",
            choices=("sectors", "z", "none")),
     Option("z_cut", "ground", "z_cut", float, "For --ground z: points below this z are ground, m."),
@@ -146,6 +155,11 @@ OPTIONS: tuple[Option, ...] = (
 
 #: name -> :class:`Option`
 BY_NAME: dict[str, Option] = {o.name: o for o in OPTIONS}
+
+#: The options whose default the sensor profile sets (:func:`delis.sensors.segment_defaults`): an
+#: option missing from the values, or given as None, takes the profile's; one given wins.
+#: :attr:`Option.default` is the dataclass's, which is the ``hdl64`` profile's.
+SENSOR_OPTIONS: tuple[str, ...] = ("xy_reach", "z_reach", "reach_range", "max_reach_scale")
 
 
 class OptionError(ConfigError, ValueError, TypeError):
@@ -209,13 +223,33 @@ def pipeline_config(values: dict) -> PipelineConfig:
     if unknown:
         raise OptionError(f"unknown option(s) {', '.join(unknown)}; the options are {', '.join(sorted(BY_NAME))}")
     per: dict[str, dict] = {s: {} for s in SECTIONS}
-    seed = BY_NAME["seed"].default
+    own = {"seed": BY_NAME["seed"].default, "sensor": BY_NAME["sensor"].default}
+    profile = None
+    if values.get("sensor") is not None:
+        import os
+
+        from .sensors import load_profile
+
+        if isinstance(values["sensor"], os.PathLike):   # a profile file's path
+            values = {**values, "sensor": os.fspath(values["sensor"])}
+        try:
+            profile = load_profile(check_option(BY_NAME["sensor"], values["sensor"]))
+        except ConfigError as e:   # the message names the file; the option is named too
+            raise OptionError("{}: " + _literal(str(e)), "sensor") from None
+    sensor_defaults = {}
+    if profile is not None:
+        from .sensors import segment_defaults
+
+        sensor_defaults = segment_defaults(profile)
     for opt in OPTIONS:
-        v = check_option(opt, values[opt.name]) if opt.name in values else opt.default
+        if opt.name in SENSOR_OPTIONS and values.get(opt.name) is None:
+            v = sensor_defaults.get(opt.field, opt.default)
+        else:
+            v = check_option(opt, values[opt.name]) if opt.name in values else opt.default
         if opt.section:
             per[opt.section][opt.field] = v
         else:
-            seed = v
+            own[opt.name] = v
     ground, crop, seg, sample = (SECTIONS[s](**kw) for s, kw in per.items())
     if ground.sensor_height != "auto" and not ground.sensor_height > 0:
         raise OptionError("{} must be positive or auto", "sensor_height")
@@ -231,7 +265,14 @@ def pipeline_config(values: dict) -> PipelineConfig:
         raise OptionError("{} must be larger than {}", "max_range", "min_range")
     if sample.n_points < 1:
         raise OptionError("{} must be at least 1", "n_points")
-    return PipelineConfig(ground=ground, crop=crop, segment=seg, sample=sample, seed=seed)
+    if profile is not None and own["sensor"] != BY_NAME["sensor"].default:
+        from dataclasses import replace
+
+        from .sensors import context_defaults
+
+        return PipelineConfig(ground=ground, crop=crop, segment=seg, sample=sample,
+                              context=replace(_context_config(), **context_defaults(profile)), **own)
+    return PipelineConfig(ground=ground, crop=crop, segment=seg, sample=sample, **own)
 
 
 def option_values(cfg: PipelineConfig) -> dict:

@@ -29,7 +29,7 @@ def default(cls, name):
 def segment_options(f: Callable) -> Callable:
     """Decorator: every pipeline option of :data:`delis.config.OPTIONS`, under its keyword (the
     command gets ``z_cut=...``, what ``Detector(**options)`` takes), its default shown in --help."""
-    from ..config import OPTIONS
+    from ..config import OPTIONS, SENSOR_OPTIONS
 
     for opt in reversed(OPTIONS):
         if opt.choices and opt.type is float:
@@ -42,6 +42,10 @@ def segment_options(f: Callable) -> Callable:
             kind = dict(type=click.IntRange(min=opt.minimum))
         else:
             kind = dict(type=opt.type)
+        if opt.name in SENSOR_OPTIONS:   # None: the --sensor profile's (a flag given wins)
+            f = click.option(opt.flag, opt.name, default=None, show_default=f"the sensor's; hdl64: {opt.default:g}",
+                             help=opt.help, **kind)(f)
+            continue
         f = click.option(opt.flag, opt.name, default=opt.default, show_default=True, help=opt.help, **kind)(f)
     return f
 

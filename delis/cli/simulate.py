@@ -5,13 +5,6 @@ from __future__ import annotations
 import click
 
 
-def _columns_default() -> int:
-    from ..simulate.config import SensorConfig
-    from ._common import default
-
-    return default(SensorConfig, "n_columns")
-
-
 @click.command("simulate")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output KITTI object folder.")
 @click.option("--scenes", default=1, show_default=True, type=click.IntRange(min=1), help="Number of scans.")
@@ -19,11 +12,16 @@ def _columns_default() -> int:
               help="Random seed; same seed, same bytes.")
 @click.option("--start", default=0, show_default=True, type=click.IntRange(min=0),
               help="Index of the first frame (frames are named NNNNNN from it).")
-@click.option("--columns", default=_columns_default(), type=click.IntRange(min=16), show_default=True,
-              help="Azimuth columns per revolution (KITTI's 0.18 deg).")
+@click.option("--sensor", default="hdl64", show_default=True,
+              help="The LiDAR simulated: hdl64 (KITTI's Velodyne HDL-64E), hdl32, vlp16, os1-64, os1-128, or a "
+                   ".json/.toml profile file: its beam elevations, columns, mounting height and range "
+                   "(docs/sensors.md).")
+@click.option("--columns", default=None, type=click.IntRange(min=16), show_default="the sensor's; hdl64: 2000, "
+                                                                                  "KITTI's 0.18 deg",
+              help="Azimuth columns per revolution.")
 @click.option("--overwrite", is_flag=True, help="Replace frames that already exist.")
-def command(out, scenes, seed, start, columns, overwrite):
-    """Simulate street scenes seen by a Velodyne HDL-64E mounted as in KITTI.
+def command(out, scenes, seed, start, sensor, columns, overwrite):
+    """Simulate street scenes seen by a spinning LiDAR (default: a Velodyne HDL-64E mounted as in KITTI).
 
     Writes OUT/velodyne/*.bin, OUT/label_2/*.txt, OUT/calib/*.txt and OUT/labels/*.label
     (SemanticKITTI per-point classes and instances), so every delis command reads OUT like
@@ -32,18 +30,22 @@ def command(out, scenes, seed, start, columns, overwrite):
     \b
     Examples:
       delis simulate --out sim/ --scenes 10 --seed 1
+      delis simulate --out sim16/ --scenes 10 --sensor vlp16
       delis run sim/ --out preds/ && delis eval --gt sim/ --pred preds/
     """
     import json
-    from dataclasses import replace
-
-    from ..simulate.config import SensorConfig
+    from ..simulate.config import sensor_config
     from ..simulate.writer import simulate
 
     import time
 
     t0 = time.perf_counter()
-    sensor = replace(SensorConfig(), n_columns=columns)
+    from ..errors import ConfigError
+
+    try:
+        sensor = sensor_config(sensor, **({} if columns is None else {"n_columns": columns}))
+    except ConfigError as e:
+        raise ConfigError(f"--sensor: {e}") from None
     summaries = simulate(out, scenes, seed, sensor=sensor, overwrite=overwrite, progress=True, start=start)
     for s in summaries:
         click.echo(json.dumps(s))

@@ -16,17 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sensors import SensorProfile, hdl64_elevations_deg, load_profile
 
-def hdl64_elevations_deg(top: float = 2.7, split: float = -7.6, bottom: float = -23.7) -> np.ndarray:
-    """(64,) float64 beam elevation angles in degrees, top beam first.
-
-    The HDL-64E's two blocks of 32 lasers: a dense upper block (1/3 deg apart) from ``top`` to
-    ``split`` and a sparser lower block (1/2 deg apart) from ``split - 0.5`` to ``bottom``.
-    The data sheet gives +2.0 / -8.33 / -24.8 deg; the defaults are what the real KITTI scans
-    show (elevation of the points seen from the origin of the Velodyne frame: 99.99th
-    percentile +2.73 deg, 0.01st percentile -23.7 deg in training frames 000000-000003).
-    """
-    return np.concatenate([np.linspace(top, split, 32), np.linspace(split - 0.5, bottom, 32)])
+__all__ = ["SensorConfig", "SceneConfig", "hdl64_elevations_deg", "sensor_config"]
 
 
 @dataclass(frozen=True)
@@ -140,3 +132,16 @@ class SceneConfig:
     #: pixels, are written as DontCare, as KITTI does for far and tiny objects.
     label_max_range: float = 70.0
     dontcare_min_height: float = 18.0
+
+
+def sensor_config(sensor: "str | SensorProfile" = "hdl64", **changes) -> SensorConfig:
+    """The :class:`SensorConfig` of a sensor profile (:func:`delis.sensors.load_profile`: a
+    built-in name or a file): its beam elevations, columns, mounting height and maximum range;
+    ``changes`` replace fields after that. ``hdl64`` gives ``SensorConfig()`` itself."""
+    from dataclasses import replace
+
+    p = load_profile(sensor)
+    hdl = load_profile("hdl64")
+    elev = None if p.elevations_deg == hdl.elevations_deg else tuple(p.elevations_deg)
+    return replace(SensorConfig(), elevations_deg=elev, n_columns=p.n_columns, mount_height=p.mount_height,
+                   max_range=p.max_range, **changes)
