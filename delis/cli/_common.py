@@ -43,8 +43,9 @@ def segment_options(f: Callable) -> Callable:
         else:
             kind = dict(type=opt.type)
         if opt.name in SENSOR_OPTIONS:   # None: the --sensor profile's (a flag given wins)
-            f = click.option(opt.flag, opt.name, default=None, show_default=f"the sensor's; hdl64: {opt.default:g}",
-                             help=opt.help, **kind)(f)
+            f = click.option(opt.flag, opt.name, default=None,
+                             help=f"{opt.help}  [default: {opt.default:g} for --sensor hdl64, else the sensor's]",
+                             **kind)(f)
             continue
         f = click.option(opt.flag, opt.name, default=opt.default, show_default=True, help=opt.help, **kind)(f)
     return f

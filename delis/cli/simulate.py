@@ -16,9 +16,9 @@ import click
               help="The LiDAR simulated: hdl64 (KITTI's Velodyne HDL-64E), hdl32, vlp16, os1-64, os1-128, or a "
                    ".json/.toml profile file: its beam elevations, columns, mounting height and range "
                    "(docs/sensors.md).")
-@click.option("--columns", default=None, type=click.IntRange(min=16), show_default="the sensor's; hdl64: 2000, "
-                                                                                  "KITTI's 0.18 deg",
-              help="Azimuth columns per revolution.")
+@click.option("--columns", default=None, type=click.IntRange(min=16),
+              help="Azimuth columns per revolution.  [default: 2000 for --sensor hdl64 (KITTI's 0.18 deg), "
+                   "else the sensor's]")
 @click.option("--overwrite", is_flag=True, help="Replace frames that already exist.")
 def command(out, scenes, seed, start, sensor, columns, overwrite):
     """Simulate street scenes seen by a spinning LiDAR (default: a Velodyne HDL-64E mounted as in KITTI).

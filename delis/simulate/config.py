@@ -143,5 +143,5 @@ def sensor_config(sensor: "str | SensorProfile" = "hdl64", **changes) -> SensorC
     p = load_profile(sensor)
     hdl = load_profile("hdl64")
     elev = None if p.elevations_deg == hdl.elevations_deg else tuple(p.elevations_deg)
-    return replace(SensorConfig(), elevations_deg=elev, n_columns=p.n_columns, mount_height=p.mount_height,
-                   max_range=p.max_range, **changes)
+    fields = dict(elevations_deg=elev, n_columns=p.n_columns, mount_height=p.mount_height, max_range=p.max_range)
+    return replace(SensorConfig(), **{**fields, **changes})
