@@ -78,7 +78,15 @@ class ScanFiles(Dataset):
 
     def __getitem__(self, i: int) -> Scan:
         path = self.paths[i]
-        scan = Scan(self.frames[i], path, read_points(path))
+        if Path(path).suffix.lower() == ".pcd":   # a PCD may give each point's ring (scan.extra["ring"])
+            from .pcd import read_pcd_rings
+
+            pts, ring = read_pcd_rings(path)
+            scan = Scan(self.frames[i], path, pts)
+            if ring is not None:
+                scan.extra["ring"] = ring
+        else:
+            scan = Scan(self.frames[i], path, read_points(path))
         parent = Path(path).parent
         if parent.name == "velodyne":
             attach_object_gt(scan, parent.parent, self.frames[i], self.read_labels)

@@ -51,6 +51,20 @@ def looks_like_pcd(data: bytes) -> bool:
 
 def parse_pcd(data: bytes, path: str = "<stdin>") -> np.ndarray:
     """The points of a PCD file's bytes: (N, 4) float32, see the module docstring."""
+    return parse_pcd_rings(data, path)[0]
+
+
+def read_pcd_rings(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
+    """A ``.pcd`` file -> (points (N, 4) float32, ring (N,) int32 or None); see :func:`parse_pcd_rings`."""
+    path = os.fspath(path)
+    return parse_pcd_rings(read_bytes(path), path)
+
+
+def parse_pcd_rings(data: bytes, path: str = "<stdin>") -> tuple[np.ndarray, np.ndarray | None]:
+    """The points of a PCD file's bytes and each point's ring (beam row), where the file gives it:
+    a field named ``ring`` (Velodyne drivers write one), else the row of an organised cloud
+    (``HEIGHT`` > 1, as an Ouster scan is written: one row per beam, point i in row i // WIDTH);
+    None for an unorganised cloud without a ring field."""
     header, body = _header(data, path)
     fields = header.get("FIELDS")
     if not fields:
@@ -113,8 +127,16 @@ def parse_pcd(data: bytes, path: str = "<stdin>") -> np.ndarray:
                          path)
     by_lower = {nm.lower(): nm for nm in names}
     inten = pick_intensity(names)
-    return scan_points(col[by_lower["x"]], col[by_lower["y"]], col[by_lower["z"]],
-                       None if inten is None else col[inten], path)
+    pts = scan_points(col[by_lower["x"]], col[by_lower["y"]], col[by_lower["z"]],
+                      None if inten is None else col[inten], path)
+    ring = None
+    if "ring" in by_lower:
+        ring = np.asarray(col[by_lower["ring"]]).astype(np.int32)
+    elif "HEIGHT" in header and _ints(header, "HEIGHT", path)[:1] not in ([], [1]) and "WIDTH" in header:
+        w = _ints(header, "WIDTH", path)[0]
+        if w > 0 and w * _ints(header, "HEIGHT", path)[0] == n:
+            ring = (np.arange(n) // w).astype(np.int32)
+    return pts, ring
 
 
 def _header(data: bytes, path: str) -> tuple[dict[str, list[str]], bytes]:
