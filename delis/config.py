@@ -100,8 +100,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("sensor", "", "sensor", str, "The LiDAR: hdl64 (KITTI's Velodyne HDL-64E), hdl32, vlp16, os1-64, "
                                         "os1-128, or a .json/.toml profile file (beam elevations, columns, "
                                         "max_range, mount_height). It sets the defaults of the options marked "
-                                        "'the sensor's' (the segmenter's reach, from the ring spacing) and the "
-                                        "context's range image; an option given wins (docs/sensors.md)."),
+                                        "'the sensor's' (the segmenter's reach and the ground's band, from the "
+                                        "ring spacing), the ground grid and the context's range image; an option given wins (docs/sensors.md)."),
     Option("ground", "ground", "method", str, "Ground removal: plane per polar sector (slopes), DELIS's z cut, or none.",
            choices=("sectors", "z", "none")),
     Option("z_cut", "ground", "z_cut", float, "For --ground z: points below this z are ground, m."),
@@ -156,10 +156,11 @@ OPTIONS: tuple[Option, ...] = (
 #: name -> :class:`Option`
 BY_NAME: dict[str, Option] = {o.name: o for o in OPTIONS}
 
-#: The options whose default the sensor profile sets (:func:`delis.sensors.segment_defaults`): an
+#: The options whose default the sensor profile sets (:func:`delis.sensors.segment_defaults`,
+#: :func:`~delis.sensors.ground_defaults`; the ground grid's ``n_rings``, which no option sets, too): an
 #: option missing from the values, or given as None, takes the profile's; one given wins.
 #: :attr:`Option.default` is the dataclass's, which is the ``hdl64`` profile's.
-SENSOR_OPTIONS: tuple[str, ...] = ("xy_reach", "z_reach", "reach_range", "max_reach_scale")
+SENSOR_OPTIONS: tuple[str, ...] = ("xy_reach", "z_reach", "reach_range", "max_reach_scale", "ground_distance")
 
 
 class OptionError(ConfigError, ValueError, TypeError):
@@ -238,9 +239,10 @@ def pipeline_config(values: dict) -> PipelineConfig:
             raise OptionError("{}: " + _literal(str(e)), "sensor") from None
     sensor_defaults = {}
     if profile is not None:
-        from .sensors import segment_defaults
+        from .sensors import ground_defaults, segment_defaults
 
-        sensor_defaults = segment_defaults(profile)
+        sensor_defaults = {**segment_defaults(profile), **ground_defaults(profile)}
+        per["ground"]["n_rings"] = sensor_defaults.pop("n_rings")   # no option sets it
     for opt in OPTIONS:
         if opt.name in SENSOR_OPTIONS and values.get(opt.name) is None:
             v = sensor_defaults.get(opt.field, opt.default)

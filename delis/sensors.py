@@ -21,8 +21,10 @@ the same five ring gaps at every range, up to the same range as today (30 m, the
 The reaches share one growth factor (:mod:`delis.segment.adaptive`), so the horizontal base
 shrinks by ``f`` to keep the horizontal reach beyond 10 m what it is today; the column spacing
 (0.18-0.35 deg for these sensors, 0.0031-0.0061 m per metre of range) stays far below it
-(0.03 m per metre) and enters only the context's range image. The rule is measured in
-``docs/results/sensors.md`` (``scripts/eval/eval_sensors.py``).
+(0.03 m per metre) and enters only the context's range image. The ground grid follows the ring spacing too
+(:func:`ground_defaults`), and the context's range image its rows and columns
+(:func:`context_defaults`). The rules are measured in ``docs/results/sensors.md``
+(``scripts/eval/eval_sensors.py``).
 
 This module imports only numpy and the standard library (row 2 of docs/developing.md).
 """
@@ -220,6 +222,26 @@ def segment_defaults(profile: SensorProfile) -> dict[str, float]:
     return {"adaptive_radius": h["adaptive_radius"] / f, "adaptive_z_radius": h["adaptive_z_radius"],
             "adaptive_reach_range": h["adaptive_reach_range"] / f,
             "adaptive_max_scale": max(1.0, h["adaptive_max_scale"] * f)}
+
+
+#: the HDL-64E ground defaults the rule scales (GroundConfig's own)
+HDL64_GROUND = {"n_rings": 24, "distance": 0.15}
+GROUND_DISTANCE_FLOOR = 0.08
+
+
+def ground_defaults(profile: SensorProfile) -> dict[str, float | int]:
+    """GroundConfig field -> default for ``profile``. For a sensor with sparser rings than the
+    HDL-64E's (``f`` > 1), its ground rings lie ``f`` times as far apart on the road, so the
+    sector grid's range rings are ``f`` times fewer (``n_rings`` = 24 / f, at least 4: each bin
+    holds about as many of its ground rings as on the HDL-64E), and the height above the fitted
+    plane still taken as ground is ``distance`` = 0.15 m / f, but not under 0.08 m: one ring holds
+    ``f`` times the share of an object's points, and its lowest ring, which a plane fitted on few
+    ground rings reaches, is not given away to the ground; the floor is some three times the range
+    noise (2-3 cm), so the road itself stays ground. A denser sensor (``f`` <= 1) keeps the
+    HDL-64E's. Chosen on simulated scenes of seed 900 (docs/results/sensors.md)."""
+    g = max(1.0, ring_factor(load_profile(profile)))
+    return {"n_rings": max(4, int(round(HDL64_GROUND["n_rings"] / g))),
+            "distance": max(GROUND_DISTANCE_FLOOR, HDL64_GROUND["distance"] / g) if g > 1 else HDL64_GROUND["distance"]}
 
 
 def context_defaults(profile: SensorProfile) -> dict[str, float | int]:

@@ -36,11 +36,14 @@ def simulated(root: Path, profile: str, scenes: int, seed: int) -> Path:
 
 
 def measure(folder: Path, detectors: dict, name: bool = True) -> dict:
-    """{detector key: {class: {"n", "found", "named"}}} on every scan of ``folder``; ``named`` only
-    where ``name`` (the detector's model classifies every scan)."""
-    from ..evaluate.classification import GT_TO_CLASS, ClassEvalConfig, match_frame
+    """{detector key: {class: {"n", "found", "named", ...}, "false_alarms": n, "scans": n}} on every
+    scan of ``folder``; ``named`` and the false alarms (clusters named Car, Pedestrian or Cyclist
+    that match no object, in the labelled region, as ``delis eval`` counts them) only where
+    ``name`` (the detector's model classifies every scan)."""
+    from ..evaluate.classification import GT_TO_CLASS, ClassEvalConfig, labelled_region, match_frame
 
     out = {k: {c: defaultdict(int) for c in CLASSES} for k in detectors}
+    fa = dict.fromkeys(detectors, 0)
     ds = L.open_input(str(folder))
     for i in range(len(ds)):
         scan = ds[i]
@@ -60,6 +63,9 @@ def measure(folder: Path, detectors: dict, name: bool = True) -> dict:
                 # match_frame lists the objects first, in their order, for the classes it knows
                 known = [k for k, (t, _, _) in enumerate(objects) if t in GT_TO_CLASS]
                 named = {k: r for k, r in zip(known, recs)}
+                region = labelled_region(scan, segs.centroids)
+                fa[key] += sum(r["status"] == "unmatched_pred" and r["pred"] in CLASSES and bool(region[r["cluster"]])
+                               for r in recs)
             for k, r in enumerate(seg):
                 cls = GT_TO_CLASS.get(r["type"])
                 if cls not in CLASSES or r["status"] == "sparse" or r["range"] >= MAX_RANGE:
@@ -67,10 +73,27 @@ def measure(folder: Path, detectors: dict, name: bool = True) -> dict:
                 d = out[key][cls]
                 d["n"] += 1
                 d["found"] += r["status"] == "found"
+                d[r["status"]] += r["status"] != "found"   # merged, split, missed (match_objects)
                 if named is not None:
                     m = named[k]
                     d["named"] += m["status"] == "matched" and m["pred"] == cls
-    return {k: {c: dict(v) for c, v in per.items()} for k, per in out.items()}
+    return {k: {**{c: dict(v) for c, v in per.items()}, "false_alarms": fa[k], "scans": len(ds)}
+            for k, per in out.items()}
+
+
+def trained_model(root: Path, profile: str, scenes: int, seed: int, epochs: int) -> Path:
+    """A small PointNet trained by ``delis train`` on ``scenes`` simulated scans of ``profile`` from
+    ``seed`` (objects and background segments; the bundled model's width; made once, then reused)."""
+    import subprocess
+    import sys
+
+    data = simulated(root, profile, scenes, seed)
+    model = Path(root) / f"{profile}_model_seed{seed}_n{scenes}_e{epochs}.pt"
+    if not model.exists():
+        subprocess.run([sys.executable, "-m", "delis", "train", str(data), "--background", "--epochs", str(epochs),
+                        "--patience", "8", "--threads", "1", "--seed", "0", "--out", str(model), "--overwrite"],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return model
 
 
 def pct(d: dict, what: str) -> str:
@@ -78,15 +101,30 @@ def pct(d: dict, what: str) -> str:
 
 
 def table(results: dict) -> str:
-    """results: {profile: {key: {class: counts}}} with keys "own", "hdl64" (and "trained") -> markdown."""
+    """results: {profile: {key: measure()}} with keys "own", "hdl64" and, where trained, "trained"
+    -> markdown: recall with the profile's defaults and with the HDL-64E's, found and named by the
+    bundled model and by the one trained on the profile's simulation, false alarms per scan."""
     lines = ["| sensor | class | objects | recall, its defaults | recall, hdl64 defaults | found and named, "
-             "bundled model |", "|---|---|---:|---:|---:|---:|"]
+             "bundled model | found and named, trained on its simulation |", "|---|---|---:|---:|---:|---:|---:|"]
     for prof, res in results.items():
         for c in CLASSES:
             own, hdl = res["own"][c], res["hdl64"][c]
+            tr = pct(res["trained"][c], "named") if "trained" in res else "not run"
             lines.append(f"| {prof} | {c} | {own.get('n', 0)} | {pct(own, 'found')} | {pct(hdl, 'found')} | "
-                         f"{pct(own, 'named')} |")
+                         f"{pct(own, 'named')} | {tr} |")
+        fa = [res[k]["false_alarms"] / res[k]["scans"] for k in ("own", "trained") if k in res]
+        lines.append(f"| {prof} | false alarms per scan | | | | {fa[0]:.2f} | "
+                     + (f"{fa[1]:.2f} |" if len(fa) > 1 else "not run |"))
     return "\n".join(lines)
+
+
+def misses(results: dict) -> str:
+    """One line per profile: its defaults' misses by kind (merged, split, missed), all three classes."""
+    out = []
+    for prof, res in results.items():
+        tot = {k: sum(res["own"][c].get(k, 0) for c in CLASSES) for k in ("merged", "split", "missed")}
+        out.append(f"- {prof}: " + ", ".join(f"{k} {v}" for k, v in tot.items()))
+    return "\n".join(out)
 
 
 def target_met(results: dict, target: float = 90.0) -> dict:

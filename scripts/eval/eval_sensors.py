@@ -1,13 +1,16 @@
 """Other sensors, measured: segmentation recall and found-and-named per sensor profile, on simulated streets.
 
-    python scripts/eval/eval_sensors.py [--scenes N] [--seed S] [--work DIR] [--no-results]
+    python scripts/eval/eval_sensors.py [--scenes N] [--seed S] [--train-scenes M] [--no-train] [--work DIR]
+                                        [--no-results]
 
 For every profile of delis.sensors (hdl64, hdl32, vlp16, os1-64, os1-128), N street scenes are
-simulated from seed S (default 8 scenes, seed 0; the same streets for every profile) into DIR
+simulated from seed S (default 20 scenes, seed 0; the same streets for every profile) into DIR
 (default /tmp/delis_sensors; reused when there), and delis runs on them with the profile's
-defaults (``--sensor P``) and with the HDL-64E's (``--sensor hdl64``). The reach rule of
-delis/sensors.py was chosen on other scenes (seed 900, 20 per profile), not on these. Writes
-docs/results/sensors.md (and .json) unless --no-results.
+defaults (``--sensor P``) and with the HDL-64E's (``--sensor hdl64``); and, unless --no-train,
+with a small PointNet that ``delis train`` fits on M other scenes of that profile (seed 1000,
+default 60; some 1-2 minutes each). The rules of delis/sensors.py were chosen on other scenes
+(seed 900, 20 per profile), not on these. Writes docs/results/sensors.md (and .json) unless
+--no-results.
 """
 
 from __future__ import annotations
@@ -19,13 +22,18 @@ import time
 import delis
 from delis.experiments import sensors as E
 from delis.experiments.report import recording
-from delis.sensors import PROFILES, ring_factor, segment_defaults
+from delis.sensors import PROFILES, ground_defaults, ring_factor, segment_defaults
+
+TRAIN_SEED = 1000
 
 
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=8)
+    ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--train-scenes", type=int, default=60)
+    ap.add_argument("--epochs", type=int, default=25)
+    ap.add_argument("--no-train", action="store_true")
     ap.add_argument("--work", default="/tmp/delis_sensors")
     ap.add_argument("--profiles", default=",".join(PROFILES))
     ap.add_argument("--no-results", action="store_true")
@@ -42,24 +50,45 @@ def main(argv):
             own = E.measure(folder, {"own": dets["own"]})["own"]
             hdl = own if p == "hdl64" else E.measure(folder, {"hdl64": dets["hdl64"]}, name=False)["hdl64"]
             results[p] = {"own": own, "hdl64": hdl}
+            if not a.no_train:
+                model = E.trained_model(a.work, p, a.train_scenes, TRAIN_SEED, a.epochs)
+                det = delis.Detector(model, sensor=p, shape_model=False)
+                results[p]["trained"] = E.measure(folder, {"t": det})["t"]
             print(f"[{p}] {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         print(f"Objects of at least {E.MIN_POINTS} points within {E.MAX_RANGE:.0f} m. Recall: the object's best "
               "cluster reaches point IoU 0.5 (as `delis eval`). Found and named: matched one to one at point "
               "IoU 0.5 and named its class, by the bundled model (trained on real HDL-64E scans), with the "
-              "profile's defaults.\n")
+              "profile's defaults; and by a PointNet of the bundled model's size trained by `delis train "
+              f"--background --epochs {a.epochs}` on {a.train_scenes} scenes of the profile (seed {TRAIN_SEED}, "
+              "other streets; objects from the boxes, background segments with the HDL-64E's defaults), alone "
+              "(--no-shape-model: the bundled trees are the HDL-64E's). False alarms: clusters named Car, "
+              "Pedestrian or Cyclist that match no object, in the camera's view (as `delis eval`).\n")
         print(E.table(results) + "\n")
+        print("The misses with each profile's defaults (merged: the object's best cluster is mostly something "
+              "else; split: two or more clusters share it; missed: removed as ground, cropped, filtered, or "
+              "no cluster):\n")
+        print(E.misses(results) + "\n")
         short = E.target_met(results)
         print("Target (the issue): recall >= 90% for Car, Pedestrian and Cyclist on every profile with its "
               "defaults. " + ("Met." if not any(short.values()) else "Not met: " + "; ".join(
                   f"{p} {', '.join(c)}" for p, c in short.items() if c) + "."))
+        print("\nHow the rules were chosen, on 20 other scenes per profile (seed 900; throwaway scripts, not "
+              "kept; nothing was tuned on the scenes above). The reach: three ways of growing the vertical reach "
+              "with the ring spacing (z base x f; the knee moved in by f, the rule taken; sqrt(f) of each) found "
+              "the same objects (VLP-16 Car 59/79 each, against 49/79 with the HDL-64E's); the one that keeps "
+              "the HDL-64E's reach in ring gaps at every range was taken. The ground: most misses of the sparse "
+              "sensors were objects whose lowest ring went to the ground (20-45% of their points); of the "
+              "ground grid's rings / f, its band / f, both, and sqrt(f) of both, rings / f with band 0.15/f "
+              "(not under 0.08 m, some three times the range noise) found the most: Car, Pedestrian and Cyclist "
+              "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")
         print("| sensor | beams | ring spacing, deg | columns | f | xy_reach | z_reach | reach_range | "
-              "max_reach_scale |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "max_reach_scale | ground rings | ground_distance |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for p in results:
-            s, d = PROFILES[p], segment_defaults(PROFILES[p])
+            s, d, g = PROFILES[p], segment_defaults(PROFILES[p]), ground_defaults(PROFILES[p])
             print(f"| {p} | {s.n_beams} | {s.ring_spacing_deg:.3f} | {s.n_columns} | {ring_factor(s):.2f} | "
                   f"{d['adaptive_radius']:.3f} | {d['adaptive_z_radius']:.2f} | {d['adaptive_reach_range']:.2f} | "
-                  f"{d['adaptive_max_scale']:.2f} |")
+                  f"{d['adaptive_max_scale']:.2f} | {g['n_rings']} | {g['distance']:.3f} |")
         print(f"\n{time.perf_counter() - t0:.0f} s in all.")
         rec.summary = results
 
