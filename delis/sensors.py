@@ -19,7 +19,8 @@ the same five ring gaps at every range, up to the same range as today (30 m, the
     adaptive_radius = 0.3 / f  (the horizontal reach is today's beyond 10 m, less nearer)
 
 The reaches share one growth factor (:mod:`delis.segment.adaptive`), so the horizontal base
-shrinks by ``f`` to keep the horizontal reach beyond 10 m what it is today; the column spacing
+shrinks by ``f`` to keep the horizontal reach beyond 10 m what it is today (a sensor with denser
+rings, ``f`` < 1, keeps the HDL-64E's reach: :func:`segment_defaults`); the column spacing
 (0.18-0.35 deg for these sensors, 0.0031-0.0061 m per metre of range) stays far below it
 (0.03 m per metre) and enters only the context's range image. The ground grid follows the ring spacing too
 (:func:`ground_defaults`), and the context's range image its rows and columns
@@ -215,9 +216,10 @@ HDL64_REACH = {"adaptive_radius": 0.3, "adaptive_z_radius": 0.35, "adaptive_reac
 
 
 def segment_defaults(profile: SensorProfile) -> dict[str, float]:
-    """SegmentConfig field -> default for ``profile`` (the rule of the module docstring)."""
-    p = load_profile(profile)
-    f = ring_factor(p)
+    """SegmentConfig field -> default for ``profile`` (the rule of the module docstring; a sensor
+    with denser rings than the HDL-64E's keeps its reach, which also bridges metric gaps such as
+    a car's windows: on the tuning scenes a reach shrunk by ``f`` = 0.85 split one pedestrian more)."""
+    f = max(1.0, ring_factor(load_profile(profile)))
     h = HDL64_REACH
     return {"adaptive_radius": h["adaptive_radius"] / f, "adaptive_z_radius": h["adaptive_z_radius"],
             "adaptive_reach_range": h["adaptive_reach_range"] / f,

@@ -80,7 +80,14 @@ def main(argv):
               "sensors were objects whose lowest ring went to the ground (20-45% of their points); of the "
               "ground grid's rings / f, its band / f, both, and sqrt(f) of both, rings / f with band 0.15/f "
               "(not under 0.08 m, some three times the range noise) found the most: Car, Pedestrian and Cyclist "
-              "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102.")
+              "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102. A sensor with denser "
+              "rings (OS1-128, f = 0.85) keeps the HDL-64E's reach and ground: the reach shrunk by f split one "
+              "more pedestrian (23/30 against 24/30).")
+        print("\nWhat blocks the target: the simulated HDL-64E itself, with the defaults tuned on real KITTI "
+              "scans, stays under 90% for Car and Pedestrian, mostly by merges (parked rows, pedestrians by "
+              "cars or walls), so no profile rule reaches it on these streets; the sparse sensors lose more "
+              "objects to the ground (missed). Pedestrians and cyclists are few here (1-24 per profile): "
+              "their figures move by 4-100 points per object.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")
         print("| sensor | beams | ring spacing, deg | columns | f | xy_reach | z_reach | reach_range | "
               "max_reach_scale | ground rings | ground_distance |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

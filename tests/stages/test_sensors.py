@@ -16,7 +16,8 @@ from delis.config import SENSOR_OPTIONS, OptionError, PipelineConfig, pipeline_c
 from delis.context import ContextConfig
 from delis.errors import ConfigError
 from delis.segment import SegmentConfig
-from delis.sensors import PROFILES, context_defaults, load_profile, ring_factor, segment_defaults
+from delis.ground import GroundConfig
+from delis.sensors import PROFILES, context_defaults, ground_defaults, load_profile, ring_factor, segment_defaults
 
 
 def test_the_built_in_profiles_hold_the_published_beam_layouts():
@@ -42,24 +43,34 @@ def test_hdl64_gives_exactly_todays_defaults():
     seg, ctx = SegmentConfig(), ContextConfig()
     assert segment_defaults(PROFILES["hdl64"]) == {f: getattr(seg, f) for f in segment_defaults(PROFILES["hdl64"])}
     assert context_defaults(PROFILES["hdl64"]) == {f: getattr(ctx, f) for f in context_defaults(PROFILES["hdl64"])}
+    g = GroundConfig()
+    assert ground_defaults(PROFILES["hdl64"]) == {f: getattr(g, f) for f in ground_defaults(PROFILES["hdl64"])}
     assert pipeline_config({"sensor": "hdl64"}) == PipelineConfig() == pipeline_config({})
 
 
 def test_the_reach_follows_the_ring_spacing():
+    h = SegmentConfig()
+    rz64 = h.adaptive_z_radius * np.clip(20 / h.adaptive_reach_range, 1, h.adaptive_max_scale)
     for name in ("hdl32", "vlp16", "os1-64", "os1-128"):
         p, f = PROFILES[name], ring_factor(PROFILES[name])
         d = segment_defaults(p)
-        # the vertical reach at 20 m spans the same number of ring gaps as the HDL-64E's
-        h = SegmentConfig()
-        rz = d["adaptive_z_radius"] * np.clip(20 / d["adaptive_reach_range"], 1, d["adaptive_max_scale"])
-        rz64 = h.adaptive_z_radius * np.clip(20 / h.adaptive_reach_range, 1, h.adaptive_max_scale)
-        assert rz / (20 * np.radians(p.ring_spacing_deg)) == pytest.approx(
-            rz64 / (20 * np.radians(PROFILES["hdl64"].ring_spacing_deg)))
-        assert rz == pytest.approx(rz64 * f)
         c = pipeline_config({"sensor": name})
-        assert c.sensor == name and c.segment.adaptive_reach_range == pytest.approx(10 / f)
+        assert c.sensor == name
+        if f < 1:   # denser rings than the HDL-64E's: its reach and its ground
+            assert d == {k: getattr(h, k) for k in d}
+            assert (c.ground.n_rings, c.ground.distance) == (24, 0.15)
+        else:
+            # the vertical reach at 20 m spans the same number of ring gaps as the HDL-64E's
+            rz = d["adaptive_z_radius"] * np.clip(20 / d["adaptive_reach_range"], 1, d["adaptive_max_scale"])
+            assert rz / (20 * np.radians(p.ring_spacing_deg)) == pytest.approx(
+                rz64 / (20 * np.radians(PROFILES["hdl64"].ring_spacing_deg)))
+            assert rz == pytest.approx(rz64 * f) and c.segment.adaptive_reach_range == pytest.approx(10 / f)
+            # beyond 10 m the horizontal reach is the HDL-64E's
+            assert d["adaptive_radius"] * 20 / d["adaptive_reach_range"] == pytest.approx(0.3 * 20 / 10)
+            # the ground grid: fewer, wider range rings and a thinner band, never under 0.08 m
+            assert c.ground.n_rings == max(4, round(24 / f)) and c.ground.distance == max(0.08, 0.15 / f)
+        # the range image: a row per ring, and every beam inside its rows
         assert c.context.row_deg == pytest.approx(0.4 * f)
-        # every beam lands inside the range image's rows
         top = c.context.min_elev_deg + c.context.n_rows * c.context.row_deg
         assert c.context.min_elev_deg < min(p.elevations_deg) and top > max(p.elevations_deg)
 
@@ -71,6 +82,8 @@ def test_an_option_given_wins_over_the_profiles_default():
     # the hdl64 value given explicitly is kept, too
     c = pipeline_config({"sensor": "vlp16", "reach_range": 10.0})
     assert c.segment.adaptive_reach_range == 10.0
+    assert pipeline_config({"sensor": "vlp16", "ground_distance": 0.2}).ground.distance == 0.2
+    assert pipeline_config({"sensor": "vlp16", "ground_distance": None}).ground.distance == 0.08
     d = delis.Detector(sensor="vlp16", max_reach_scale=2.0)
     assert d.config.segment.adaptive_max_scale == 2.0
     assert d.options["sensor"] == "vlp16" and d.options["xy_reach"] == pytest.approx(0.3 / ring_factor(PROFILES["vlp16"]))
