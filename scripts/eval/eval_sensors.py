@@ -87,7 +87,10 @@ def main(argv):
               "scans, stays under 90% for Car and Pedestrian, mostly by merges (parked rows, pedestrians by "
               "cars or walls), so no profile rule reaches it on these streets; the sparse sensors lose more "
               "objects to the ground (missed). Pedestrians and cyclists are few here (1-24 per profile): "
-              "their figures move by 4-100 points per object.")
+              "their figures move by 4-100 points per object. The models trained here name more objects than "
+              "the bundled one on every sparse profile, but at 9-12 false alarms per scan against 0.5-1.3: "
+              "25 epochs on 60 scenes, no shape trees, and no Misc prior tuned; a fair trained model needs more "
+              "than this script spends.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")
         print("| sensor | beams | ring spacing, deg | columns | f | xy_reach | z_reach | reach_range | "
               "max_reach_scale | ground rings | ground_distance |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -96,7 +99,8 @@ def main(argv):
             print(f"| {p} | {s.n_beams} | {s.ring_spacing_deg:.3f} | {s.n_columns} | {ring_factor(s):.2f} | "
                   f"{d['adaptive_radius']:.3f} | {d['adaptive_z_radius']:.2f} | {d['adaptive_reach_range']:.2f} | "
                   f"{d['adaptive_max_scale']:.2f} | {g['n_rings']} | {g['distance']:.3f} |")
-        print(f"\n{time.perf_counter() - t0:.0f} s in all.")
+        print(f"\n{time.perf_counter() - t0:.0f} s in all (simulations and models reused from {a.work} where "
+              "there; from nothing some 6 minutes on one core, most of it training).")
         rec.summary = results
 
 
