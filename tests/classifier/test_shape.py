@@ -166,10 +166,14 @@ def test_detect_combines_the_pointnet_and_the_shape_model(object_root, tmp_path)
     alone = delis.Detector(shape_model=False).classify(segs)
     clf = det.classifier
     assert clf.shape is not None and alone.class_scores.shape == got.class_scores.shape
-    # by hand: the network with no Misc prior, the trees, their geometric mean weighted by range
-    # as the bundled trees' meta says, then the prior (0)
+    # by hand: the network with no Misc prior, the trees (reading heights in the frame the stages
+    # saw: the scan's road brought to 1.73 m, z_offset), their geometric mean weighted by range as
+    # the bundled trees' meta says, then the prior (0)
     pn = clf.predict_raw(segs.raw_points, context=segs.context, misc_bias=0.0).astype(np.float64)
-    X = shape_features(segs.boxes, segs.n_points, segs.context, segs.centroids, segs.raw_points)
+    dz = np.array([0, 0, float(segs.z_offset)])
+    assert 0 < abs(dz[2]) < 0.3
+    X = shape_features(segs.boxes + np.r_[dz, np.zeros(4)], segs.n_points, segs.context, segs.centroids + dz,
+                       segs.raw_points)
     from delis.classify.shape import pointnet_weights
 
     w = pointnet_weights(segs.centroids, clf.shape.meta["pointnet_weight"])

@@ -275,7 +275,9 @@ def test_context_kernels_are_numpys_on_a_real_scan(monkeypatch, object_root):
     segs = segment_scan(scan, PipelineConfig())
     from delis.ground import ground_mask
 
-    got, want = _context_both(monkeypatch, scan.points, segs.labels, ground_mask(scan.points), len(segs))
+    pts = scan.points.copy()   # as the stages saw it: the road brought to 1.73 m down
+    pts[:, 2] += np.float32(segs.z_offset)
+    got, want = _context_both(monkeypatch, pts, segs.labels, ground_mask(pts), len(segs))
     assert np.array_equal(got, want)
     assert np.array_equal(got, segs.context)
     assert len(got) > 20 and got[:, 1].max() > 0
