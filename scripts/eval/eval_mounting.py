@@ -69,9 +69,11 @@ def table(scans):
     print("| all three | " + " | ".join(str(tot[:, j].sum()) for j in range(4)) + " |\n")
     for j, what in ((1, "auto"), (2, "given"), (3, "no shift")):
         d = np.abs(tot[:, j] - tot[:, 0])
+        e = np.abs(R[:, j] - R[:, 0]).sum(1)   # class by class: a Car become a Pedestrian counts 2
         print(f"- {what}: named objects per scan differ by 0 in {(d == 0).sum()}, 1 in {(d == 1).sum()}, "
               f"more in {(d > 1).sum()} of {n} scans (at most {d.max()}); "
-              f"mean |difference| {d.mean():.2f} per scan")
+              f"mean |difference| {d.mean():.2f} per scan; counted class by class, at most {e.max()}, "
+              f"more than 1 in {(e > 1).sum()} scans, mean {e.mean():.2f}")
     print(f"- height found as it is: {H[:, 0].min():.2f} to {H[:, 0].max():.2f} m (median {np.median(H[:, 0]):.2f}); "
           f"shifted: {H[:, 1].min():.2f} to {H[:, 1].max():.2f} m; found shift {np.min(H[:, 1] - H[:, 0]):.3f} to "
           f"{np.max(H[:, 1] - H[:, 0]):.3f} m")
