@@ -56,7 +56,7 @@ static inline int64_t find(int64_t *parent, int64_t i) {
 void group_slots(const int64_t *g, Py_ssize_t n, Py_ssize_t k, int64_t *start, int64_t *slot);
 
 /* DEFINE_SORT(name, type, less): `static void name(type *a, type *tmp, size_t n)` sorts a[0..n)
- * by less(const type *, const type *), with tmp (n items) as scratch: a merge sort with an
+ * by less(const type *, const type *), with tmp (n / 2 + 1 items) as scratch: a merge sort with an
  * insertion sort below 16 items, the comparison inlined (qsort's call per comparison was a third
  * of the box fit's and the resampling's time). Stable; the kernels' keys end in the index, so
  * every order is total and any correct sort gives qsort's result. */

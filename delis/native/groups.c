@@ -1,4 +1,5 @@
-/* The sort by group of the resampling (delis/clusters.py), for delis._native. */
+/* Kernels by group, for delis._native: the resampling's sort by group (delis/clusters.py) and the
+ * per-cluster counts and bounds of the size filters (delis/segment/__init__.py). */
 #include "glue.h"
 
 typedef struct { double r; int64_t i; } rkey_t;
@@ -63,7 +64,8 @@ fail:
 }
 
 /* cluster_bounds(p, labels, counts, lo, hi)
- * p (n, 3) float64; labels (n,) int64 (below 0: no cluster; else below k); writes per cluster
+ * p (n, 3) float64, finite (a NaN is never a bound); labels (n,) int64 (below 0: no cluster; else
+ * below k); writes per cluster
  * (k = len(counts)): counts int64 its points, lo hi (k, 3) float64 the smallest and largest
  * coordinate (+inf and -inf for a cluster without points). One pass, no sort (the size and
  * extent filters of delis/segment/__init__.py). */
