@@ -175,7 +175,7 @@ def classified_writer(out, jsonl, overwrite: bool, min_score: float, kitti_misc:
 
 # -- the batch loop ---------------------------------------------------------------------------
 
-class _DeferInterrupt:
+class DeferInterrupt:
     """Hold Ctrl-C back while one item's outputs are written, so an item has all of its files
     (npz and .txt) or none; the KeyboardInterrupt comes right after."""
 
@@ -339,7 +339,7 @@ class Batch:
                     if outcome.error is not None:
                         self._fail(name(item), outcome.error)
                     else:
-                        with _DeferInterrupt():   # an item's files and its count, or neither
+                        with DeferInterrupt():   # an item's files and its count, or neither
                             try:
                                 counts = write(item, outcome.result) or {}
                             except DelisError as e:

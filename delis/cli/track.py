@@ -84,7 +84,7 @@ def command(inputs, out, jsonl, mcap_path, offline, odometry, shape_file, topic,
         raise click.UsageError("nothing to write: give --out or --mcap, or leave --jsonl on")
     refuse_stdout(out)
     from ..api import Detector
-    from ..batch import RunTask, _DeferInterrupt, add_to_mcap, detections_mcap
+    from ..batch import RunTask, DeferInterrupt, add_to_mcap, detections_mcap
     from ..errors import ConfigError
     from ..io.segments import read_segments
     from ..io.tracking import write_tracking
@@ -170,6 +170,6 @@ def command(inputs, out, jsonl, mcap_path, offline, odometry, shape_file, topic,
     # ends, with their tracks' final classes (after an error or Ctrl-C it holds the sequences done)
     with detections_mcap(mcap_path, overwrite, min_score) as mcap:
         batch.run(items, item_name, scan_outputs(out), load_scan, RunTask(det), write)
-        with _DeferInterrupt():   # the last sequence's files, whole
+        with DeferInterrupt():   # the last sequence's files, whole
             finish_sequence()
     batch.finish()
