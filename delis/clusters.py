@@ -82,40 +82,27 @@ def _resample_all(lv: np.ndarray, counts: np.ndarray, cfg: SampleConfig, rng: np
     j = np.arange(P)[None, :]
     n = counts[:, None]
     # below P: all, then duplicates drawn the same way (keys P.. of the cluster's stream)
-    dup = (_stream(seed, np.repeat(counts, P), np.tile(np.arange(P, 2 * P), K)) >> np.uint64(11)).reshape(K, P)
-    pos = np.where(j < n, j, dup.astype(np.int64) % n)
+    dup = _draws(np.repeat(np.arange(K), P), counts, seed, P).reshape(K, P)
+    pos = np.where(j < n, j, dup % n)
     return order[first[:, None] + pos]
-
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-
-
-def _mix(x: np.ndarray) -> np.ndarray:
-    """splitmix64's finaliser on uint64 arrays (wrapping arithmetic): a bijection that scatters
-    nearby inputs over all 64 bits."""
-    with np.errstate(over="ignore"):
-        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
-
-
-def _stream(seed: int, n: np.ndarray, i: np.ndarray) -> np.ndarray:
-    """(M,) uint64: item i of the random stream of a cluster of n points under ``seed``."""
-    with np.errstate(over="ignore"):
-        base = _mix(np.uint64(seed) ^ _mix(n.astype(np.uint64) * _GOLDEN))
-        return _mix(base + i.astype(np.uint64) * _GOLDEN)
 
 
 def cluster_keys(lv: np.ndarray, counts: np.ndarray, seed: int) -> np.ndarray:
     """(N,) float64 random keys in [0, 1) of the clustered points (cluster ids lv, 0..K-1; counts
     (K,) its sizes): point r of a cluster of n points (r in point order) gets item r of the
-    stream of (seed, n) (:func:`_stream`). So a cluster's draw depends on its own size and point
-    order only: the same cluster in a scan with one more or one fewer other object is resampled
-    to the same points, and named alike (one shared generator made every cluster after a change
-    draw anew)."""
-    lv = np.asarray(lv, dtype=np.int64)
-    by = np.argsort(lv.astype(np.int16) if len(counts) < 2 ** 15 else lv, kind="stable")
-    first = np.r_[0, np.cumsum(counts)[:-1]].astype(np.int64)
-    rank = np.empty(len(lv), np.int64)
-    rank[by] = np.arange(len(lv)) - first[lv[by]]
-    return (_stream(seed, np.asarray(counts)[lv], rank) >> np.uint64(11)).astype(np.float64) * (2.0 ** -53)
+    stream of (seed, n). So a cluster's draw depends on its own size and point order only: the
+    same cluster in a scan with one more or one fewer other object is resampled to the same
+    points, and named alike (one shared generator made every cluster after a change draw anew).
+    Compiled (``delis._native.stream_draws``, one pass); the numpy reference, with the stream
+    written out, is :func:`delis.native.reference.cluster_keys`."""
+    return _draws(lv, counts, seed, 0).astype(np.float64) * (2.0 ** -53)
+
+
+def _draws(groups: np.ndarray, counts: np.ndarray, seed: int, first: int) -> np.ndarray:
+    """(N,) int64 53-bit draws: items first, first + 1, ... of each group's stream, in order."""
+    from ._native import stream_draws
+
+    out = np.empty(len(groups), np.int64)
+    stream_draws(np.ascontiguousarray(groups, dtype=np.int64), np.ascontiguousarray(counts, dtype=np.int64),
+                 int(seed), int(first), out)
+    return out

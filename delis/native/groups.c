@@ -1,5 +1,6 @@
-/* Kernels by group, for delis._native: the resampling's sort by group (delis/clusters.py) and the
- * per-cluster counts and bounds of the size filters (delis/segment/__init__.py). */
+/* Kernels by group, for delis._native: the resampling's per-cluster random streams and its sort
+ * by group (delis/clusters.py), and the per-cluster counts and bounds of the size filters
+ * (delis/segment/__init__.py). */
 #include "glue.h"
 
 typedef struct { double r; int64_t i; } rkey_t;
@@ -113,6 +114,62 @@ PyObject *py_cluster_bounds(PyObject *self, PyObject *args) {
     release_args(&A);
     Py_RETURN_NONE;
 fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* splitmix64's finaliser: a bijection of 64-bit words (the numpy reference's _mix) */
+static inline uint64_t mix64(uint64_t x) {
+    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+    return x ^ (x >> 31);
+}
+
+/* stream_draws(groups, counts, seed, first, out)
+ * groups (n,) int64 in 0..k-1; counts (k,) int64 (the groups' sizes); out (n,) int64: item r of
+ * the random stream of (seed, counts[g]) shifted right by 11 (53 random bits), where r = first +
+ * the item's rank among its group's items (in order): mix(mix(seed ^ mix(size * G)) + r * G), G the
+ * golden ratio's 64 bits. One pass, no sort (the resampling's keys, delis/clusters.py). */
+PyObject *py_stream_draws(PyObject *self, PyObject *args) {
+    PyObject *o_g, *o_c, *o_o;
+    unsigned long long seed;
+    long long first;
+    Py_buffer *bg, *bc, *bo;
+    int64_t *next = NULL;
+    args_t A = {"stream_draws", 0};
+    if (!PyArg_ParseTuple(args, "OOKLO", &o_g, &o_c, &seed, &first, &o_o)) return NULL;
+    if (!(bg = arg(&A, o_g, I64, 0, "groups")) || !(bc = arg(&A, o_c, I64, 0, "counts")) ||
+        !(bo = arg(&A, o_o, I64, 1, "out")))
+        goto fail;
+    {
+        Py_ssize_t n = bg->len / 8, k = bc->len / 8;
+        if (bo->len != n * 8) {
+            PyErr_SetString(PyExc_ValueError, "stream_draws: array sizes do not agree");
+            goto fail;
+        }
+        const int64_t *g = (const int64_t *)bg->buf, *cnt = (const int64_t *)bc->buf;
+        int64_t *out = (int64_t *)bo->buf;
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (g[i] < 0 || g[i] >= k) {
+                PyErr_SetString(PyExc_ValueError, "stream_draws: a group outside 0..k-1");
+                goto fail;
+            }
+        next = (int64_t *)calloc((size_t)(k > 0 ? k : 1), sizeof(int64_t));
+        if (!next) { PyErr_NoMemory(); goto fail; }
+        const uint64_t G = 0x9E3779B97F4A7C15ULL;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) {
+            uint64_t base = mix64((uint64_t)seed ^ mix64((uint64_t)cnt[g[i]] * G));
+            uint64_t r = (uint64_t)(first + next[g[i]]++);
+            out[i] = (int64_t)(mix64(base + r * G) >> 11);
+        }
+        Py_END_ALLOW_THREADS
+    }
+    free(next);
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    free(next);
     release_args(&A);
     return NULL;
 }

@@ -14,6 +14,7 @@ static PyMethodDef methods[] = {
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
     {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
     {"cluster_bounds", py_cluster_bounds, METH_VARARGS, "Points and coordinate bounds per cluster (see delis/segment)."},
+    {"stream_draws", py_stream_draws, METH_VARARGS, "Per-group random streams of the resampling (see delis/clusters.py)."},
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/classify/shape.py)."},
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},

@@ -20,6 +20,7 @@ kernel                 reference                   used by
 ``tree_raw``           :func:`tree_raw`            delis/classify/shape.py
 ``lexsort_groups``     :func:`lexsort_groups`      delis/clusters.py (resampling)
 ``cluster_bounds``     :func:`cluster_bounds`      delis/segment/__init__.py (the size filters)
+``stream_draws``       :func:`stream_draws`        delis/clusters.py (:func:`cluster_keys`)
 ``context_sums``       :func:`context_sums`        delis/context.py
 ``context_rings``      :func:`context_rings`       delis/context.py
 =====================  ==========================  =============================================
@@ -277,6 +278,38 @@ def cluster_bounds(p: np.ndarray, labels: np.ndarray, k: int):
     np.minimum.at(lo, lab, q)
     np.maximum.at(hi, lab, q)
     return np.bincount(lab, minlength=k), lo, hi
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser on uint64 arrays (wrapping arithmetic): a bijection that scatters
+    nearby inputs over all 64 bits."""
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def stream_draws(groups: np.ndarray, counts: np.ndarray, seed: int, first: int) -> np.ndarray:
+    """(N,) int64: item ``first + rank`` (rank: the item's place among its group's, in order) of
+    the random stream of (seed, the group's size), shifted right by 11 (``stream_draws``)."""
+    groups = np.asarray(groups, dtype=np.int64)
+    by = np.argsort(groups, kind="stable")
+    start = np.r_[0, np.cumsum(np.bincount(groups, minlength=len(counts)))[:-1]].astype(np.int64)
+    rank = np.empty(len(groups), np.int64)
+    rank[by] = np.arange(len(groups)) - start[groups[by]]
+    with np.errstate(over="ignore"):
+        base = _mix(np.uint64(seed) ^ _mix(np.asarray(counts, dtype=np.uint64)[groups] * _GOLDEN))
+        h = _mix(base + (rank + first).astype(np.uint64) * _GOLDEN)
+    return (h >> np.uint64(11)).astype(np.int64)
+
+
+def cluster_keys(lv: np.ndarray, counts: np.ndarray, seed: int) -> np.ndarray:
+    """(N,) float64 keys in [0, 1) of :func:`delis.clusters.cluster_keys`: :func:`stream_draws`
+    from item 0, times 2**-53."""
+    return stream_draws(lv, counts, seed, 0).astype(np.float64) * (2.0 ** -53)
 
 
 # --- the scan context --------------------------------------------------------------------------

@@ -235,6 +235,25 @@ def test_cluster_bounds_are_numpys_and_the_filter_renumbers_gaps():
     assert np.array_equal(out, expect)
 
 
+def test_stream_draws_are_the_numpy_streams():
+    """Groups in any order and of any size (one of 0 items), offsets into the stream, a seed of 63
+    bits: the kernel's draws are the reference's; the keys of the resampling are in [0, 1)."""
+    from delis.clusters import cluster_keys
+
+    rng = np.random.default_rng(6)
+    for n, k, first in ((5000, 40, 0), (7, 3, 128), (0, 1, 0), (300, 1, 5)):
+        g = rng.integers(0, k, n)
+        counts = np.bincount(g, minlength=k) if n else np.zeros(k, np.int64)
+        seed = int(rng.integers(0, 2 ** 63))
+        out = np.empty(n, np.int64)
+        _native.stream_draws(g, counts, seed, first, out)
+        assert np.array_equal(out, ref.stream_draws(g, counts, seed, first))
+        keys = cluster_keys(g, counts, seed)
+        assert np.array_equal(keys, ref.cluster_keys(g, counts, seed)) and ((keys >= 0) & (keys < 1)).all()
+    with pytest.raises(ValueError, match="stream_draws"):
+        _native.stream_draws(np.array([0, 3]), np.array([1, 1]), 1, 0, np.empty(2, np.int64))
+
+
 def _context_both(monkeypatch, points, labels, ground, k):
     """context_features with the compiled steps and with the numpy references."""
     import delis.context as C
