@@ -77,6 +77,18 @@ def sequence() -> Path:
     return need(SEQUENCE)
 
 
+def scattered_splinters(seed: int) -> np.ndarray:
+    """(N, 3) float64: 120 clumps of 1-30 points from 2 to 45 m out (the adaptive reach grows past
+    its reach_range), many of them splinters within reach of one or more larger clumps."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(120):
+        r, a = rng.uniform(2, 45), rng.uniform(-np.pi, np.pi)
+        c = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 1.0)])
+        parts.append(c + rng.normal(0, rng.uniform(0.02, 0.3), (int(rng.integers(1, 30)), 3)))
+    return np.concatenate(parts)
+
+
 def synthetic_scan(seed: int = 0) -> np.ndarray:
     """(N, 4) float32: a flat road at z = -1.73 and three separated boxes of points on it."""
     rng = np.random.default_rng(seed)

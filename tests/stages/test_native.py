@@ -7,7 +7,7 @@ import pytest
 from delis import _native
 from delis.native import reference as ref
 
-from conftest import synthetic_scan
+from conftest import scattered_splinters, synthetic_scan
 
 
 def same_partition(a, b):
@@ -98,13 +98,7 @@ def test_the_adaptive_graph_refuses_a_nan_or_far_point_as_before():
 def test_absorb_fragments_is_the_brute_force_join():
     from delis.segment.adaptive import absorb_fragments, adaptive_labels
 
-    rng = np.random.default_rng(4)
-    parts = []
-    for _ in range(120):
-        r, a = rng.uniform(2, 45), rng.uniform(-np.pi, np.pi)
-        c = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 1.0)])
-        parts.append(c + rng.normal(0, rng.uniform(0.02, 0.3), (int(rng.integers(1, 30)), 3)))
-    pts = np.concatenate(parts)
+    pts = scattered_splinters(4)
     geo = (0.3, 0.35, 10.0, 3.0)
     lab = adaptive_labels(pts, *geo)
     out = absorb_fragments(pts, lab, *geo, small=10, reach=2.5)

@@ -11,7 +11,7 @@ from delis.sample import SampleConfig
 from delis.segment import SegmentConfig, segment
 from delis.segment.radius_graph import radius_labels
 
-from conftest import synthetic_scan
+from conftest import scattered_splinters, synthetic_scan
 
 
 def same_partition(a, b):
@@ -231,15 +231,7 @@ def test_absorb_joins_splinters_but_never_two_large_clusters():
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_absorb_matches_brute_force_on_scattered_splinters(seed):
-    # clumps of 1-30 points from 2 to 45 m out (the reach grows past reach_range), many of them
-    # splinters within reach of one or more larger clumps
-    rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(120):
-        r, a = rng.uniform(2, 45), rng.uniform(-np.pi, np.pi)
-        c = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 1.0)])
-        parts.append(c + rng.normal(0, rng.uniform(0.02, 0.3), (int(rng.integers(1, 30)), 3)))
-    pts = np.concatenate(parts)
+    pts = scattered_splinters(seed)
     geo = (0.3, 0.35, 10.0, 3.0)
     lab = adaptive_labels(pts, *geo)
     out = absorb_fragments(pts, lab, *geo, small=10, reach=2.5)
