@@ -103,6 +103,26 @@ def synthetic_scan(seed: int = 0) -> np.ndarray:
     return np.c_[pts, refl].astype(np.float32)
 
 
+def tiny_checkpoint(path: Path) -> str:
+    """Save an untrained tiny PointNet with settled batch-norm statistics to ``path`` (a .pt; torch
+    is imported here, so only tests that have it call this): its outputs are arbitrary but
+    deterministic, which is all the plumbing tests need."""
+    import torch
+
+    from delis.classes import CLASSES
+    from delis.classify.checkpoint import save_checkpoint
+    from delis.classify.pointnet import PointNet, PointNetConfig
+
+    torch.manual_seed(0)
+    m = PointNet(PointNetConfig(width=0.125))
+    m.train()
+    with torch.no_grad():
+        for _ in range(3):
+            m(torch.randn(16, 128, 3) * 0.5, torch.rand(16, 4) * 4)
+    save_checkpoint(path, m.eval(), CLASSES, 128)
+    return str(path)
+
+
 def write_object_root(root: Path, scans: dict[str, np.ndarray], calib_text: str | None = None,
                       labels: dict[str, str] | None = None) -> Path:
     (root / "velodyne").mkdir(parents=True, exist_ok=True)

@@ -5,37 +5,22 @@ import pickle
 
 import numpy as np
 import pytest
-import torch
-from conftest import synthetic_scan
+from conftest import synthetic_scan, tiny_checkpoint
 
 import delis
-from delis.classes import CLASSES
-from delis.classify.checkpoint import save_checkpoint
-from delis.classify.pointnet import PointNet, PointNetConfig
-
-
-def _tiny_model(path):
-    torch.manual_seed(0)
-    m = PointNet(PointNetConfig(width=0.125))
-    m.train()
-    with torch.no_grad():
-        for _ in range(3):
-            m(torch.randn(16, 128, 3) * 0.5, torch.rand(16, 4) * 4)
-    save_checkpoint(path, m.eval(), CLASSES, 128)
-    return str(path)
 
 
 def test_the_detector_says_its_backend_before_loading_the_model(tmp_path):
     bundled = delis.Detector()
     assert bundled.backend == "numpy" and bundled._classifier is None
     assert bundled.load().classifier.backend == "numpy"
-    own = delis.Detector(_tiny_model(tmp_path / "tiny.pt"))
+    own = delis.Detector(tiny_checkpoint(tmp_path / "tiny.pt"))
     assert own.backend == "torch" and own._classifier is None
 
 
 @pytest.mark.slow
 def test_a_pickled_detector_brings_its_model_and_loads_its_own(tmp_path):
-    path = _tiny_model(tmp_path / "tiny.pt")
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
     det = delis.Detector(path, shape_model=False).load()
     scan = synthetic_scan()
     want = det.detect(scan)

@@ -11,12 +11,11 @@ from click.testing import CliRunner
 
 torch = pytest.importorskip("torch")
 
-from conftest import CALIB_TEXT, SHARED, need, synthetic_scan, write_object_root  # noqa: E402
+from conftest import CALIB_TEXT, SHARED, need, synthetic_scan, tiny_checkpoint, write_object_root  # noqa: E402
 from delis.cli import cli  # noqa: E402
-from delis.classify.checkpoint import BUNDLED_MODEL, save_checkpoint  # noqa: E402
+from delis.classify.checkpoint import BUNDLED_MODEL  # noqa: E402
 from delis.classes import CLASSES
 from delis.io.clusterfile import THESIS_CLASSES  # noqa: E402
-from delis.classify.pointnet import PointNet, PointNetConfig  # noqa: E402
 
 VAL = SHARED / "delis_clusters" / "val.npz"
 
@@ -25,15 +24,7 @@ VAL = SHARED / "delis_clusters" / "val.npz"
 def tiny_model(tmp_path_factory):
     """An untrained tiny model with settled batch-norm statistics: the outputs are arbitrary
     but deterministic, which is all the plumbing tests need."""
-    torch.manual_seed(0)
-    m = PointNet(PointNetConfig(width=0.125))
-    m.train()
-    with torch.no_grad():
-        for _ in range(3):
-            m(torch.randn(16, 128, 3) * 0.5, torch.rand(16, 4) * 4)
-    path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    save_checkpoint(path, m.eval(), CLASSES, 128)
-    return str(path)
+    return tiny_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt")
 
 
 def _clusters(path, labels: bool):
