@@ -37,6 +37,28 @@ def _current_test(request):
     _current.pop()
 
 
+def delis(*args, cwd=None) -> tuple[int, str, str]:
+    """Run ``python -m delis ARGS`` (arguments str()-ed) in a new process: (exit code, stdout, stderr)."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    return p.returncode, p.stdout, p.stderr
+
+
+def read_mcap(path: Path) -> list[tuple[int, dict]]:
+    """(log time, SceneUpdate) of every message of a detections MCAP, in file order; its one schema
+    is foxglove.SceneUpdate."""
+    import json
+
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert [s.name for s in reader.get_summary().schemas.values()] == ["foxglove.SceneUpdate"]
+        return [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages()]
+
+
 def need(path: Path) -> Path:
     """Skip the test, saying why, when the shared real data is not beside the repo.
 

@@ -16,17 +16,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import CALIB_TEXT, synthetic_scan, write_object_root
+from conftest import CALIB_TEXT, delis, synthetic_scan, write_object_root
 from delis.cli import cli
 
 from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
-
-
-def delis(*args, cwd=None):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True, cwd=cwd)
-    return p.returncode, p.stdout, p.stderr
 
 
 def _gt_as_predictions(root: Path, pred: Path) -> Path:

@@ -12,14 +12,9 @@ from delis.io.readers import open_input
 from delis.io.segments import read_segments
 from delis.io.writers import write_classified
 
-from conftest import CALIB_TEXT, synthetic_scan, write_object_root
+from conftest import CALIB_TEXT, delis, synthetic_scan, write_object_root
 
 pytest.importorskip("matplotlib")
-
-
-def delis(*args):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True)
-    return p.returncode, p.stdout, p.stderr
 
 
 def _hex(h):

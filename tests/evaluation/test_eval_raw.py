@@ -3,20 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from conftest import CALIB_TEXT, small_drive
+from conftest import CALIB_TEXT, delis, small_drive
 from delis.io.kitti import format_label, objects_to_velo_boxes, read_calib
-
-
-def delis(*args):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True)
-    return p.returncode, p.stdout, p.stderr
 
 
 def test_tracklet_poses_become_kitti_objects_with_their_occlusion_and_truncation(tmp_path):

@@ -15,12 +15,7 @@ from delis.io.kitti import read_calib, read_label, read_velodyne, velo_box_to_ob
 from delis.io.raw import read_tracklets
 from delis.io.readers import open_input
 
-from conftest import CALIB_TEXT, synthetic_scan, write_object_root
-
-
-def delis(*args, cwd=None):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True, cwd=cwd)
-    return p.returncode, p.stdout, p.stderr
+from conftest import CALIB_TEXT, delis, synthetic_scan, write_object_root
 
 
 def test_bin_size_not_a_multiple_of_16(tmp_path):

@@ -8,14 +8,12 @@ synthetic ones. Nothing is mocked: the readers read real files, the pipeline seg
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import small_drive, synthetic_scan
+from conftest import delis, read_mcap, small_drive, synthetic_scan
 
 rosbags = pytest.importorskip("rosbags", reason="the ROS bag reader needs rosbags: pip install 'delis[ros]'")
 
@@ -34,11 +32,6 @@ STORE = get_typestore(Stores.ROS2_HUMBLE)
 STORE1 = get_typestore(Stores.ROS1_NOETIC)   # ROS 1 bags: the ROS 1 definitions (a Header with seq)
 PC2 = "sensor_msgs/msg/PointCloud2"
 T0 = 1_317_042_145_951_199_337
-
-
-def delis(*args):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True)
-    return p.returncode, p.stdout, p.stderr
 
 
 def _umask() -> int:
@@ -339,7 +332,6 @@ def test_detections_mcap_reads_back_with_the_boxes_classes_scores_and_tracks(tmp
 @pytest.mark.slow
 def test_run_mcap_option_writes_the_scans_stamps_and_frame(tmp_path):
     pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
-    from mcap.reader import make_reader
 
     msgs = [(T0 + i * 10**8, cloud_msg(synthetic_scan(i), T0 + i * 10**8, frame="os_sensor"), PC2) for i in range(2)]
     path = write_bag(tmp_path / "b", "sqlite3", {"/points": msgs})
@@ -347,8 +339,7 @@ def test_run_mcap_option_writes_the_scans_stamps_and_frame(tmp_path):
     code, jl, err = delis("run", path, "--mcap", out)
     assert code == 0, err
     records = [json.loads(line) for line in jl.splitlines()]
-    with open(out, "rb") as f:
-        got = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages()]
+    got = read_mcap(out)
     assert [t for t, _ in got] == [t for t, _, _ in msgs]
     ents = [e for _, u in got for e in u["entities"]]
     assert len(ents) == len(records) and {e["frame_id"] for e in ents} == {"os_sensor"}
@@ -364,7 +355,6 @@ def test_run_mcap_option_writes_the_scans_stamps_and_frame(tmp_path):
 @pytest.mark.slow
 def test_track_mcap_option_writes_the_bag_s_stamps_and_frame_with_track_ids(tmp_path):
     pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
-    from mcap.reader import make_reader
 
     # one scene three times (a parked sensor): each cluster keeps its track
     msgs = [(T0 + i * 10**8, cloud_msg(synthetic_scan(0), T0 + i * 10**8, frame="os_sensor"), PC2) for i in range(3)]
@@ -373,8 +363,7 @@ def test_track_mcap_option_writes_the_bag_s_stamps_and_frame_with_track_ids(tmp_
     code, jl, err = delis("track", path, "--mcap", out)
     assert code == 0, err
     records = [json.loads(line) for line in jl.splitlines()]
-    with open(out, "rb") as f:
-        got = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages()]
+    got = read_mcap(out)
     assert [t for t, _ in got] == [t for t, _, _ in msgs]
     t2 = T0 + 2 * 10**8
     assert {str(e["timestamp"]) for e in got[2][1]["entities"]} == {str({"sec": t2 // 10**9, "nsec": t2 % 10**9})}

@@ -3,14 +3,12 @@ read back by TrackEval, and one `delis track` + `delis eval` on a few real frame
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import KITTI, need
+from conftest import KITTI, delis, need
 
 TRACKING = KITTI / "tracking" / "training"
 
@@ -22,12 +20,6 @@ R_rect 9.999239e-01 9.837760e-03 -7.445048e-03 -9.869795e-03 9.999421e-01 -4.278
 Tr_velo_cam 7.533745e-03 -9.999714e-01 -6.166020e-04 -4.069766e-03 1.480249e-02 7.280733e-04 -9.998902e-01 -7.631618e-02 9.998621e-01 7.523790e-03 1.480755e-02 -2.717806e-01
 Tr_imu_velo 9.999976e-01 7.553071e-04 -2.035826e-03 -8.086759e-01 -7.854027e-04 9.998898e-01 -1.482298e-02 3.195559e-01 2.024406e-03 1.482454e-02 9.998881e-01 -7.997231e-01
 """
-
-
-def delis(*args, cwd=None):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd)
-    return p.returncode, p.stdout, p.stderr
 
 
 def synthetic_root(tmp: Path, seqs=("0003",), frames=range(5, 8)) -> Path:

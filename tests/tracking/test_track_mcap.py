@@ -15,25 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, small_drive, synthetic_scan
+from conftest import SAMPLE, delis, read_mcap, small_drive, synthetic_scan
 from test_track import CALIB, small_tracking
 
 pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
-
-
-def delis(*args):
-    p = subprocess.run([sys.executable, "-m", "delis", *map(str, args)], capture_output=True, text=True)
-    return p.returncode, p.stdout, p.stderr
-
-
-def read_mcap(path: Path) -> list[tuple[int, dict]]:
-    """(log time, SceneUpdate) of every message, in file order."""
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        assert [s.name for s in reader.get_summary().schemas.values()] == ["foxglove.SceneUpdate"]
-        return [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages()]
 
 
 def meta(entity: dict) -> dict:
