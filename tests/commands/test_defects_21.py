@@ -383,20 +383,27 @@ def test_raw_drive_scans_given_by_glob_or_file_find_their_drive(tmp_path):
 
 # --- 7 and 8: eval counts predictions where there are labels, headline first, objects per AP --------
 
+@pytest.fixture(scope="module")
+def sample_pred(tmp_path_factory):
+    """`delis run` on sample_data, once for the eval tests below: the prediction folder."""
+    pred = tmp_path_factory.mktemp("sample") / "pred"
+    code, _, err = delis("run", SAMPLE, "--out", pred, "--no-jsonl")
+    assert code == 0, err
+    return pred
+
+
 @pytest.mark.slow
-def test_eval_counts_predictions_in_the_labelled_region_and_prints_the_headline_first(tmp_path):
+def test_eval_counts_predictions_in_the_labelled_region_and_prints_the_headline_first(sample_pred):
     import json
 
-    code, _, err = delis("run", SAMPLE, "--out", tmp_path / "pred", "--no-jsonl")
-    assert code == 0, err
-    code, text, err = delis("eval", "--gt", SAMPLE, "--pred", tmp_path / "pred")
+    code, text, err = delis("eval", "--gt", SAMPLE, "--pred", sample_pred)
     assert code == 0, err
     first = text.splitlines()[0]
     assert first.startswith("Found and named: ") and "false alarms" in first and "per scan" in first
     assert "labelled region" in text.splitlines()[1] and "camera's view" in text.splitlines()[1]
-    code, out, err = delis("eval", "--gt", SAMPLE, "--pred", tmp_path / "pred", "--json")
+    code, out, err = delis("eval", "--gt", SAMPLE, "--pred", sample_pred, "--json")
     c = json.loads(out)["classification"]
-    K = sum(len(np.load(f)["class_ids"]) for f in (tmp_path / "pred").glob("*.npz"))
+    K = sum(len(np.load(f)["class_ids"]) for f in sample_pred.glob("*.npz"))
     t = c["table"]["all"]
     unmatched = sum(t["unmatched_pred"].values())
     # every cluster is matched, unmatched in the camera's view, or outside it (behind the sensor: no labels)
@@ -406,10 +413,8 @@ def test_eval_counts_predictions_in_the_labelled_region_and_prints_the_headline_
 
 
 @pytest.mark.slow
-def test_the_ap_table_gives_the_objects_each_ap_counts_and_warns_when_few(tmp_path):
-    code, _, err = delis("run", SAMPLE, "--out", tmp_path / "pred", "--no-jsonl")
-    assert code == 0, err
-    code, text, err = delis("eval", "--gt", SAMPLE, "--pred", tmp_path / "pred")
+def test_the_ap_table_gives_the_objects_each_ap_counts_and_warns_when_few(sample_pred):
+    code, text, err = delis("eval", "--gt", SAMPLE, "--pred", sample_pred)
     assert code == 0, err
     rows = [l.split() for l in text.splitlines() if l.strip().startswith("Car") and " objects " in f" {l} "]
     assert rows and all(len(r) == 5 and all(x.isdigit() for x in r[2:]) for r in rows), rows
