@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .angles import azimuth_bins, elevation_rows
+
 CONTEXT_NAMES: tuple[str, ...] = ("has_context", "occluded", "bottom_above_ground", "rings", "azimuth_span",
                                   "range", "log_points")
 N_CONTEXT = len(CONTEXT_NAMES)
@@ -100,11 +102,11 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     near = ri > 0.5
     if not near.all():
         idx, x, y, z, rb, ri = idx[near], x[near], y[near], z[near], rb[near], ri[near]
-    col = ((np.arctan2(y, x) + np.float32(np.pi)) * np.float32(W / (2 * np.pi))).astype(np.int64) % W
-    el = np.arctan2(z, rb) * np.float32(180 / np.pi)
-    row = np.clip(((el - np.float32(cfg.min_elev_deg)) / np.float32(cfg.row_deg)).astype(np.int64), 0, H - 1)
+    sums, rings, azimuth, elevation = _kernels()
+    # numpy's float32 arctan2 bins, compiled (delis/angles.py: the formulas are there)
+    col = azimuth(x, y, W)
+    row = elevation(z, rb, cfg.min_elev_deg, cfg.row_deg, H)
     lab = labels[idx]
-    sums, rings = _kernels()
     # a cell holds about one return; where it holds more, the one written last stands for it
     # (the same one in both images); and per cluster its points, x and y sums and lowest z
     img, lab_img, cnt, sx, sy, zmin = sums(lab, ri, row * W + col, x, y, z, K, H * W)
@@ -160,9 +162,10 @@ def _native_rings(lab, ri, col, row, ccent, img, lab_img, w: int, window: int, m
 
 
 def _kernels():
-    """The (sums, rings) steps :func:`context_features` calls: compiled; the tests swap in the
-    numpy references of :mod:`delis.native.reference` to hold the two to the same result."""
-    return _native_sums, _native_rings
+    """The (sums, rings, azimuth bins, elevation rows) steps :func:`context_features` calls:
+    compiled; the tests swap in the numpy references of :mod:`delis.native.reference` to hold the
+    two to the same result."""
+    return _native_sums, _native_rings, azimuth_bins, elevation_rows
 
 
 def _local_ground(gx, gy, gzv, cx, cy, cfg: ContextConfig) -> np.ndarray:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .angles import azimuth_bins
+
 
 @dataclass(frozen=True)
 class GroundConfig:
@@ -81,12 +83,14 @@ def _ring_edges(cfg: GroundConfig) -> np.ndarray:
     return cfg.max_range * (np.linspace(0.0, 1.0, cfg.n_rings + 1) ** 2)
 
 
-def _bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig) -> np.ndarray:
-    """(N,) int64 polar bin of every point: ring * n_sectors + sector."""
+def _bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig, azimuth=azimuth_bins) -> np.ndarray:
+    """(N,) int64 polar bin of every point: ring * n_sectors + sector (``azimuth``: the sectors'
+    function, compiled; its numpy reference gives the same)."""
     r = np.sqrt(x * x + y * y)
     # the inverse of the square-root spacing, instead of a search over the edges
     ring = np.minimum((cfg.n_rings * np.sqrt(r / cfg.max_range)).astype(np.int64), cfg.n_rings - 1)
-    sector = ((np.arctan2(y, x) + np.pi) * (cfg.n_sectors / (2 * np.pi))).astype(np.int64) % cfg.n_sectors
+    # ((arctan2(y, x) + pi) * (n / 2 pi)).astype(int64) % n in float32, compiled (delis/angles.py)
+    sector = azimuth(x, y, cfg.n_sectors)
     return ring * cfg.n_sectors + sector
 
 

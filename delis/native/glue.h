@@ -7,7 +7,8 @@
  * matters when shell loops start `delis` once per scan. The kernels live by domain:
  * segment.c (the radius-graph union-finds, splinter absorption), ground.c (the sector ground),
  * boxes.c (the min-area box fit, the L-shape criterion), trees.c (the shape model's trees),
- * groups.c (the sort by group of the resampling), context.c (the clusters' scan context);
+ * groups.c (the sort by group of the resampling), context.c (the clusters' scan context),
+ * angles.c (the azimuth and elevation bins of the ground and the context);
  * module.c holds the method table. Their numpy
  * references are delis/native/reference.py. */
 #ifndef DELIS_NATIVE_GLUE_H
@@ -97,5 +98,7 @@ PyObject *py_cluster_bounds(PyObject *self, PyObject *args);     /* groups.c */
 PyObject *py_stream_draws(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
 PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */
+PyObject *py_azimuth_bins(PyObject *self, PyObject *args);       /* angles.c */
+PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
 
 #endif

@@ -1,5 +1,5 @@
 /* The delis._native extension: its method table (the kernels are in segment.c, ground.c,
- * boxes.c, trees.c, groups.c and context.c; the glue in glue.c). */
+ * boxes.c, trees.c, groups.c, context.c and angles.c; the glue in glue.c). */
 #include "glue.h"
 
 static PyMethodDef methods[] = {
@@ -20,6 +20,8 @@ static PyMethodDef methods[] = {
     {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},
     {"context_sums", py_context_sums, METH_VARARGS, "Range image and per-cluster sums of the scan context (delis/context.py)."},
     {"context_rings", py_context_rings, METH_VARARGS, "Rings and their occlusion of the scan context (delis/context.py)."},
+    {"azimuth_bins", py_azimuth_bins, METH_VARARGS, "Azimuth bins of points, edge cases flagged (see delis/angles.py)."},
+    {"elevation_rows", py_elevation_rows, METH_VARARGS, "Elevation rows of points, edge cases flagged (see delis/angles.py)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -23,6 +23,8 @@ kernel                 reference                   used by
 ``stream_draws``       :func:`stream_draws`        delis/clusters.py (:func:`cluster_keys`)
 ``context_sums``       :func:`context_sums`        delis/context.py
 ``context_rings``      :func:`context_rings`       delis/context.py
+``azimuth_bins``       :func:`azimuth_bins`        delis/ground.py, delis/context.py (via delis/angles.py)
+``elevation_rows``     :func:`elevation_rows`      delis/context.py (via delis/angles.py)
 =====================  ==========================  =============================================
 """
 
@@ -126,7 +128,7 @@ def sector_ground(p: np.ndarray, cfg) -> np.ndarray:
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     edges = _ring_edges(cfg)
     nb = cfg.n_rings * cfg.n_sectors
-    b = _bins(x, y, cfg)
+    b = _bins(x, y, cfg, azimuth=azimuth_bins)
     n, sx, sy, sz, sxx, sxy, syy, sxz, syz = ground_seed_sums(x, y, z, b, nb, cfg.n_lowest, cfg.seed_band).T
     A = np.stack([np.stack([sxx, sxy, sx], -1), np.stack([sxy, syy, sy], -1), np.stack([sx, sy, n], -1)], -2)
     A = A + np.eye(3) * 1e-6
@@ -368,3 +370,20 @@ def context_rings(lab, ri, col, row, ccent, img, lab_img, w: int, window: int, m
     np.minimum.at(cmin, ring_cl, kmin[rings])
     np.maximum.at(cmax, ring_cl, kmax[rings])
     return n_rings, n_occ.astype(np.float64), cmin, cmax
+
+
+# --- angles ------------------------------------------------------------------------------------
+
+def azimuth_bins(x, y, n: int) -> np.ndarray:
+    """The bins are defined by numpy's float32 formula (delis/angles.py); the kernel decides a bin
+    in double unless the point lies at a bin edge, where it hands the point to this formula."""
+    from ..angles import azimuth_bins_numpy
+
+    return azimuth_bins_numpy(x, y, n)
+
+
+def elevation_rows(z, rb, low_deg: float, step_deg: float, h: int) -> np.ndarray:
+    """As :func:`azimuth_bins`, for the rows of the context's range image."""
+    from ..angles import elevation_rows_numpy
+
+    return elevation_rows_numpy(z, rb, low_deg, step_deg, h)

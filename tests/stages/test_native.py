@@ -253,7 +253,8 @@ def _context_both(monkeypatch, points, labels, ground, k):
     import delis.context as C
 
     got = C.context_features(points, labels, ground, n_clusters=k)
-    monkeypatch.setattr(C, "_kernels", lambda: (ref.context_sums, ref.context_rings))
+    monkeypatch.setattr(C, "_kernels", lambda: (ref.context_sums, ref.context_rings, ref.azimuth_bins,
+                                                 ref.elevation_rows))
     want = C.context_features(points, labels, ground, n_clusters=k)
     return got, want
 
@@ -294,6 +295,77 @@ def test_context_kernels_are_numpys_on_a_real_scan(monkeypatch, object_root):
     assert np.array_equal(got, want)
     assert np.array_equal(got, segs.context)
     assert len(got) > 20 and got[:, 1].max() > 0
+
+
+def _edge_points(n, rng):
+    """float32 points whose numpy azimuth bin value lies on or next to a bin edge, at several
+    ranges, beside random ones, the axes, zeros, -0.0, a NaN and an inf."""
+    k = np.arange(n + 1)
+    a = (k * (2 * np.pi / n) - np.pi)[:, None] + np.array([0.0, 1e-7, -1e-7, 1e-6, -1e-6])[None, :]
+    r = rng.uniform(0.5, 80, a.size)
+    edges = np.c_[r * np.cos(a.ravel()), r * np.sin(a.ravel())]
+    odd = [[0, 0], [0, -0.0], [-0.0, 0], [-0.0, -0.0], [1, 0], [-1, 0], [-1, -0.0], [0, 1], [0, -1],
+           [np.nan, 1], [1, np.inf], [-np.inf, -np.inf], [1e-30, -1e-30], [3, 3], [-3, -3]]
+    return np.concatenate([edges, rng.normal(0, 25, (50000, 2)), odd]).astype(np.float32)
+
+
+@pytest.mark.parametrize("n", [180, 1024, 2000, 2048, 2250, 4096])
+def test_azimuth_bins_are_numpys_at_the_edges(n):
+    from delis.angles import azimuth_bins
+
+    p = _edge_points(n, np.random.default_rng(n))
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    got = azimuth_bins(x, y, n)
+    assert np.array_equal(got, ref.azimuth_bins(x, y, n))
+    out, unsure = np.empty(len(x), np.int64), np.empty(len(x), np.uint8)
+    # the kernel asks numpy for few points: the edges built above, and 1-2% of the random ones
+    assert _native.azimuth_bins(x, y, float(np.float32(np.pi)), float(np.float32(n / (2 * np.pi))), n, 0.004, out,
+                                unsure) < 0.02 * 50000 + len(x) - 50000
+
+
+@pytest.mark.parametrize("low, step, h", [(-24.9, 0.42, 64), (-16.0, 2.0, 16), (-25.0, 0.2, 128), (-2.0, 0.35, 64)])
+def test_elevation_rows_are_numpys_at_the_edges(low, step, h):
+    from delis.angles import elevation_rows
+
+    rng = np.random.default_rng(h)
+    el = np.deg2rad(low + step * np.arange(-2, h + 3))[:, None] + np.array([0.0, 1e-7, -1e-7, 1e-6])[None, :]
+    r = rng.uniform(0.5, 80, el.size)
+    rb = np.concatenate([r * np.cos(el.ravel()), np.abs(rng.normal(0, 20, 50000)), [0, 0, -0.0, 1, np.nan, 1]])
+    z = np.concatenate([r * np.sin(el.ravel()), rng.normal(0, 2, 50000), [0, -0.0, 0, np.inf, 1, -1e-30]])
+    rb, z = rb.astype(np.float32), z.astype(np.float32)
+    assert np.array_equal(elevation_rows(z, rb, low, step, h), ref.elevation_rows(z, rb, low, step, h))
+
+
+@pytest.mark.realdata
+def test_angle_bins_are_numpys_on_every_real_scan(object_root):
+    """Every point of every object frame, with the ground's sectors and the context's image."""
+    from delis.angles import azimuth_bins, elevation_rows
+    from delis.context import ContextConfig
+    from delis.ground import GroundConfig
+    from delis.io.readers import open_input
+
+    g, c = GroundConfig(), ContextConfig()
+    for scan in open_input(str(object_root)):
+        p = np.asarray(scan.points[:, :3], np.float32)
+        x, y, z = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
+        rb = np.sqrt(x * x + y * y)
+        for n in (g.n_sectors, c.azimuth_bins):
+            assert np.array_equal(azimuth_bins(x, y, n), ref.azimuth_bins(x, y, n)), scan.frame
+        assert np.array_equal(elevation_rows(z, rb, c.min_elev_deg, c.row_deg, c.n_rows),
+                              ref.elevation_rows(z, rb, c.min_elev_deg, c.row_deg, c.n_rows)), scan.frame
+
+
+def test_angle_kernels_refuse_bad_arguments():
+    x = np.zeros(4, np.float32)
+    out, u = np.empty(4, np.int64), np.empty(4, np.uint8)
+    with pytest.raises(ValueError, match="azimuth_bins"):
+        _native.azimuth_bins(x, x, 3.2, 1.0, 0, 0.004, out, u)
+    with pytest.raises(ValueError, match="azimuth_bins"):
+        _native.azimuth_bins(x, x[:3], 3.2, 1.0, 8, 0.004, out, u)
+    with pytest.raises(ValueError, match="elevation_rows"):
+        _native.elevation_rows(x, x, 57.3, -24.9, 0.0, 64, 0.001, out, u)
+    with pytest.raises(TypeError, match="elevation_rows"):
+        _native.elevation_rows(x.astype(np.float64), x, 57.3, -24.9, 0.42, 64, 0.001, out, u)
 
 
 def test_context_kernels_refuse_labels_beyond_the_clusters():

@@ -1,0 +1,168 @@
+/* The angle bins of the ground's sectors and the context's range image (delis/angles.py), for
+ * delis._native. numpy's float32 arctan2 goes to the C library's atan2f one point at a time
+ * (some 35 ns a point here, 4 ms a scan); these kernels compute each angle with a short
+ * polynomial in double, good to about 1e-9 rad, which fixes the bin of every point not within
+ * `eps` (in bin units) of a bin edge. Those few are flagged, and the caller recomputes them with
+ * numpy's own formula, so every bin is numpy's: the result does not rest on how the C library or
+ * numpy round. */
+#include "glue.h"
+
+#define CHUNK 512 /* points per pass: the angles of one chunk stay in L1 */
+#if defined(__GNUC__)
+#define NOINLINE __attribute__((noinline)) /* one vectorised copy for both callers */
+#else
+#define NOINLINE
+#endif
+
+/* atan2(y, x) in double, for finite x, y not both zero: octant reduction to |u| <= tan(pi/8)
+ * (one division), then the Taylor series of atan to u^21 (its remainder is under
+ * 0.4143^23 / 23 < 2e-10). Written without branches, so that the loops vectorise. */
+static inline double fast_atan2(double y, double x) {
+    double ax = fabs(x), ay = fabs(y);
+    double mx = ax > ay ? ax : ay, mn = ax > ay ? ay : ax;
+    /* t = mn / mx over tan(pi / 8): atan t = pi/4 + atan((t - 1) / (t + 1)). The selections are
+     * comparisons of doubles, not ints, so that they vectorise as masks. */
+    double big = mn - 0.41421356237309503 * mx;
+    double t = (big > 0 ? mn - mx : mn) / (big > 0 ? mn + mx : mx);
+    double base = big > 0 ? 0.78539816339744831 : 0.0;
+    double u2 = t * t;
+    double p = 1.0 / 21.0;
+    p = 1.0 / 19.0 - u2 * p;
+    p = 1.0 / 17.0 - u2 * p;
+    p = 1.0 / 15.0 - u2 * p;
+    p = 1.0 / 13.0 - u2 * p;
+    p = 1.0 / 11.0 - u2 * p;
+    p = 1.0 / 9.0 - u2 * p;
+    p = 1.0 / 7.0 - u2 * p;
+    p = 1.0 / 5.0 - u2 * p;
+    p = 1.0 / 3.0 - u2 * p;
+    p = 1.0 - u2 * p;
+    double r = base + t * p;
+    r = ay > ax ? 1.5707963267948966 - r : r;
+    r = x < 0 ? 3.1415926535897931 - r : r;
+    return y < 0 ? -r : r;
+}
+
+/* v[i] = (atan2(y[i], x[i]) + offset) * scale for i < len, in double; NaN where x, y are not
+ * finite or both zero (numpy decides those). Vectorises (restrict, double masks, -fno-trapping-math). */
+NOINLINE static void angles(const float *restrict y, const float *restrict x, double *restrict v, int len, double offset,
+                   double scale) {
+    for (int i = 0; i < len; i++) {
+        double xi = x[i], yi = y[i], a = fabs(xi) + fabs(yi);
+        double w = (fast_atan2(yi, a > 0.0 && a < INFINITY ? xi : 1.0) + offset) * scale;
+        v[i] = a > 0.0 && a < INFINITY ? w : NAN;
+    }
+}
+
+/* Whether v (finite, >= 0) lies within eps of an integer. */
+static inline int near_edge(double v, double eps) {
+    double f = v - (double)(int64_t)v;
+    return (f < eps) | (f > 1.0 - eps);
+}
+
+/* azimuth_bins(x, y, offset, scale, n, eps, out, unsure)
+ * x y (m,) float32; offset scale: the float32 constants of numpy's
+ * ((arctan2(y, x) + offset) * scale).astype(int64) % n (offset just over pi, so the value is not
+ * negative). Writes out (m,) int64 that bin and unsure (m,) uint8: 1 where the point lies within
+ * eps of a bin edge, or x, y are not finite or both zero (out is then a placeholder the caller
+ * replaces). Returns the unsure count. */
+PyObject *py_azimuth_bins(PyObject *self, PyObject *args) {
+    PyObject *ox, *oy, *oo, *ou;
+    double offset, scale, eps;
+    Py_ssize_t n;
+    args_t A = {"azimuth_bins", 0};
+    if (!PyArg_ParseTuple(args, "OOddndOO", &ox, &oy, &offset, &scale, &n, &eps, &oo, &ou)) return NULL;
+    Py_buffer *bx, *by, *bo, *bu;
+    if (!(bx = arg(&A, ox, F32, 0, "x")) || !(by = arg(&A, oy, F32, 0, "y")) || !(bo = arg(&A, oo, I64, 1, "out")) ||
+        !(bu = arg(&A, ou, U8, 1, "unsure")))
+        goto fail;
+    Py_ssize_t m = bx->len / 4, count = 0;
+    if (by->len / 4 != m || bo->len / 8 != m || bu->len != m) {
+        PyErr_SetString(PyExc_ValueError, "azimuth_bins: array sizes do not agree");
+        goto fail;
+    }
+    if (n <= 0 || !(eps > 0 && eps < 0.5) || !(offset >= 3.1415926535897931)) {
+        PyErr_SetString(PyExc_ValueError, "azimuth_bins: n must be positive, eps in (0, 0.5) and offset at least pi");
+        goto fail;
+    }
+    {
+        const float *x = (const float *)bx->buf, *y = (const float *)by->buf;
+        int64_t *out = (int64_t *)bo->buf;
+        uint8_t *unsure = (uint8_t *)bu->buf;
+        double v[CHUNK];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
+            int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
+            angles(y + s0, x + s0, v, len, offset, scale);
+            for (int i = 0; i < len; i++) {
+                int odd = v[i] != v[i];
+                double w = fmax(v[i], 0.0); /* fmax(NaN, 0) is 0 */
+                int64_t b = (int64_t)w;
+                out[s0 + i] = b >= n ? b - n : b; /* w <= n (1 + 1e-7): one turn over at most */
+                int u = odd | near_edge(w, eps);
+                unsure[s0 + i] = (uint8_t)u;
+                count += u;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(count);
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* elevation_rows(z, rb, deg, low, step, h, eps, out, unsure)
+ * z rb (m,) float32; deg low step: the float32 constants of numpy's
+ * clip(((arctan2(z, rb) * deg - low) / step).astype(int64), 0, h - 1). Writes out (m,) int64
+ * that row and unsure (m,) uint8 as azimuth_bins does: 1 within eps of a row edge that the clip
+ * keeps (1 .. h - 1; below 1 truncation and the clip give 0, past h - 1 the clip gives h - 1), or
+ * where z, rb are not finite or both zero. Returns the unsure count. */
+PyObject *py_elevation_rows(PyObject *self, PyObject *args) {
+    PyObject *oz, *or_, *oo, *ou;
+    double deg, low, step, eps;
+    Py_ssize_t h;
+    args_t A = {"elevation_rows", 0};
+    if (!PyArg_ParseTuple(args, "OOdddndOO", &oz, &or_, &deg, &low, &step, &h, &eps, &oo, &ou)) return NULL;
+    Py_buffer *bz, *br, *bo, *bu;
+    if (!(bz = arg(&A, oz, F32, 0, "z")) || !(br = arg(&A, or_, F32, 0, "rb")) || !(bo = arg(&A, oo, I64, 1, "out")) ||
+        !(bu = arg(&A, ou, U8, 1, "unsure")))
+        goto fail;
+    Py_ssize_t m = bz->len / 4, count = 0;
+    if (br->len / 4 != m || bo->len / 8 != m || bu->len != m) {
+        PyErr_SetString(PyExc_ValueError, "elevation_rows: array sizes do not agree");
+        goto fail;
+    }
+    if (h <= 0 || !(step > 0) || !(deg > 0) || !(eps > 0 && eps < 0.5)) {
+        PyErr_SetString(PyExc_ValueError, "elevation_rows: h, deg and step must be positive and eps in (0, 0.5)");
+        goto fail;
+    }
+    {
+        const float *z = (const float *)bz->buf, *rb = (const float *)br->buf;
+        int64_t *out = (int64_t *)bo->buf;
+        uint8_t *unsure = (uint8_t *)bu->buf;
+        const double top = (double)(h - 1);
+        double v[CHUNK];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
+            int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
+            /* (atan2 * deg - low) / step, as (atan2 - low / deg) * (deg / step) in double */
+            angles(z + s0, rb + s0, v, len, -low / deg, deg / step);
+            for (int i = 0; i < len; i++) {
+                int odd = v[i] != v[i];
+                double w = fmin(fmax(v[i], 0.0), top + 0.5); /* fmax(NaN, 0) is 0 */
+                int u = odd | ((w > 1.0 - eps) & (w < top + eps) & near_edge(w, eps));
+                out[s0 + i] = (int64_t)w;
+                unsure[s0 + i] = (uint8_t)u;
+                count += u;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(count);
+fail:
+    release_args(&A);
+    return NULL;
+}
