@@ -204,6 +204,9 @@ def _worker_init(task) -> None:
     global _WORKER_TASK
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     _limit_threads()
+    from .heap import keep_freed_memory
+
+    keep_freed_memory()   # a spawned worker starts with glibc's bounds (delis/heap.py)
     _WORKER_TASK = task
 
 

@@ -68,7 +68,10 @@ def main(argv=None) -> None:
     """Entry point: user errors become one line on stderr and a non-zero exit."""
     import warnings
 
+    from ..heap import keep_freed_memory
+
     warnings.showwarning = _show_warning
+    keep_freed_memory()   # each scan's arrays reuse the last one's pages (delis/heap.py)
     try:
         try:
             cli.main(args=argv, prog_name="delis", standalone_mode=False)

@@ -2,7 +2,31 @@
  * boxes.c, trees.c, groups.c, context.c and angles.c; the glue in glue.c). */
 #include "glue.h"
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
+/* keep_heap(mmap_threshold, trim_threshold) -> bool
+ * glibc's malloc gives a block of over 128 KiB (at first; the bound grows) its own mapping and
+ * returns it to the system when freed, so every array of a scan faults its pages in anew, and
+ * frees the heap's top beyond 128 KiB. With the bounds raised, freed memory stays in the process
+ * for the next scan. False (nothing done) without glibc. */
+static PyObject *py_keep_heap(PyObject *self, PyObject *args) {
+    Py_ssize_t mmap_threshold, trim_threshold;
+    if (!PyArg_ParseTuple(args, "nn", &mmap_threshold, &trim_threshold)) return NULL;
+#if defined(__GLIBC__)
+    if (mmap_threshold <= 0 || trim_threshold <= 0 || mmap_threshold > INT32_MAX || trim_threshold > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "keep_heap: the bounds must be positive ints");
+        return NULL;
+    }
+    if (mallopt(M_MMAP_THRESHOLD, (int)mmap_threshold) && mallopt(M_TRIM_THRESHOLD, (int)trim_threshold))
+        Py_RETURN_TRUE;
+#endif
+    Py_RETURN_FALSE;
+}
+
 static PyMethodDef methods[] = {
+    {"keep_heap", py_keep_heap, METH_VARARGS, "Keep freed memory in the process (glibc's malloc; see delis/heap.py)."},
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
      "Radius-graph union-find with a reach per point (see delis/segment/adaptive.py)."},

@@ -413,3 +413,41 @@ def test_outputs_must_be_writable_and_inputs_of_the_right_kind():
     o = np.empty(3, np.int64)
     _native.lexsort_groups(g, np.array([0.3, 0.1, 0.2]), 1, o)
     assert o.tolist() == [1, 2, 0]
+
+
+# --- the process's heap (delis/heap.py) -----------------------------------------------------------
+
+_FAULTS = """
+import resource, sys, numpy as np
+def faults():
+    # as a scan does: many arrays alive at once, then all freed
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(8):
+        live = [np.ones(500_000) for _ in range(20)]   # 4 MB each, 80 MB in all
+        del live
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+faults()                         # glibc's bounds settle
+first = faults()
+from delis.heap import keep_freed_memory
+done = keep_freed_memory()
+faults()                         # the heap grows once
+print(done, first, faults())
+"""
+
+
+def test_kept_heap_stops_faulting_pages_in_for_each_array():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _FAULTS], capture_output=True, text=True, check=True).stdout.split()
+    done, before, after = out[0] == "True", int(out[1]), int(out[2])
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        assert not done
+        pytest.skip("keep_freed_memory does nothing without glibc")
+    assert done
+    if before < 8 * 20 * 100:
+        pytest.skip(f"this system faults in few pages per array even with glibc's bounds ({before} for 160 arrays "
+                    "of 4 MB): nothing to compare")
+    assert after < before / 10, (before, after)
