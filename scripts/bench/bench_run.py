@@ -5,7 +5,8 @@
 Default inputs: the real full scans with a calib in ../shared/kitti (the labelled object frames
 and the first 20 scans of the raw drive), so every scan ends in a KITTI label file. Times, per scan,
 what `delis run` does for it in a running process: read, segment, classify with the bundled
-model, write `<frame>.npz` and `<frame>.txt`; torch and BLAS are pinned to one thread. Prints
+model, write `<frame>.npz` and `<frame>.txt`; torch and BLAS are pinned to one thread, and freed
+memory stays in the process as the commands keep it (delis/heap.py). Prints
 the median, the 90th percentile and Hz as a Markdown table, plus the stages.
 """
 
@@ -37,6 +38,7 @@ def main():
     with recording("bench_run", "delis run per scan, one core", "scripts/bench/bench_run.py", str(data_root()), sys.argv[1:],
                    folder=False if a.no_results else a.results) as rec:
 
+        from delis.heap import keep_freed_memory
         from delis.io.readers import open_inputs
         from delis.classify.classifier import Classifier
         from delis.pipeline import classify_segments
@@ -48,6 +50,7 @@ def main():
         datasets = open_inputs(inputs)
         # the raw drive (read with its calib) contributes its first 20 scans only
         items = [(ds, i) for ds in datasets for i in range(len(ds) if a.inputs or ds.kind != "raw drive" else 20)]
+        keep_freed_memory()   # as the commands do
         cfg = PipelineConfig()
         clf = Classifier(None, threads=1)
         total, stages, n_clusters = [], {"read": [], "segment": [], "classify": [], "write": []}, []

@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from delis.api import Detector
+    from delis.heap import keep_freed_memory
     from delis.io.readers import open_input
     from delis.io.tracking import frame_number, write_tracking
     from delis.io.writers import write_classified
@@ -44,6 +45,7 @@ def main(argv=None) -> int:
 
     inputs = a.inputs or [str(SHARED / "tracking" / "training" / "velodyne" / "0000"),
                           str(SHARED / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync")]
+    keep_freed_memory()   # as `delis track` does
     det = Detector(threads=1)
     rows = []
     for spec in inputs:

@@ -26,6 +26,11 @@ except ImportError:  # before the stages moved into the pipeline
     from delis.classify.classifier import classify_segments
 from delis.io.writers import write_classified
 from delis import _native
+try:  # as the commands do (delis/heap.py); a checkout from before it has none
+    from delis.heap import keep_freed_memory
+    keep_freed_memory()
+except ImportError:
+    pass
 root, repeat = sys.argv[1], int(sys.argv[2])
 ds = open_input(root)
 cfg, clf = PipelineConfig(), Classifier(None, threads=1)
