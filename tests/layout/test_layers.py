@@ -13,7 +13,7 @@ import delis
 PKG = Path(delis.__file__).parent
 ROWS = [
     {"errors", "classes", "calib", "progress", "_native", "_lzf"},
-    {"geometry", "sample", "ground", "crop", "context", "segment", "sensors"},
+    {"geometry", "sample", "angles", "ground", "crop", "context", "segment", "sensors", "heap"},
     {"io", "boxes", "parallel", "track", "native"},
     {"clusters", "config"},
     {"classify", "pipeline", "evaluate"},
