@@ -90,7 +90,28 @@ static inline double point_gap2(const double *p, const double *b) {
     return gx * gx + gy * gy + gz * gz;
 }
 
-/* union_find_scaled(pts, scale, cscale, bound, ukeys, starts, ends, offs, colmin, mind2, parent)
+/* The first index at or after `from` whose key is at least `key` (keys increasing; m if none):
+ * a step, then galloping (1, 2, 4, ...), then bisection of the last gap. */
+static inline int64_t seek(const int64_t *keys, int64_t m, int64_t from, int64_t key) {
+    if (from >= m || keys[from] >= key) return from;
+    int64_t lo = from, step = 1; /* keys[lo] < key */
+    while (lo + step < m && keys[lo + step] < key) { lo += step; step <<= 1; }
+    int64_t hi = lo + step < m ? lo + step : m; /* keys[hi] >= key, or hi == m */
+    while (hi - lo > 1) {
+        int64_t mid = lo + (hi - lo) / 2;
+        if (keys[mid] < key) lo = mid; else hi = mid;
+    }
+    return hi;
+}
+
+/* The (dx, dy) of a neighbour column's key offset (dx * dim + dy) * dim, |dx|, |dy| far below dim / 2. */
+static inline void column_dxdy(int64_t off, int64_t dim, int64_t *dx, int64_t *dy) {
+    int64_t o = off / dim;
+    *dx = o >= 0 ? (o + dim / 2) / dim : -((dim / 2 - o) / dim);
+    *dy = o - *dx * dim;
+}
+
+/* union_find_scaled(pts, scale, cscale, bound, ukeys, starts, ends, offs, colmin, mind2, dim, parent)
  * The radius graph with a reach per point: points i, j join when |p_i - p_j|^2 < max(s_i, s_j)^2.
  * pts (n, 3) float64 sorted by cell, in units where the smallest reach is 1 (cells of side
  * just under 1/sqrt(3) are cliques); scale (n,) the reach s_i >= 1 of every point; cscale (m,)
@@ -99,15 +120,17 @@ static inline double point_gap2(const double *p, const double *b) {
  * offset of column, dz_min, dz_max) of the forward neighbours ("after" the cell in key order),
  * sorted by colmin (g,), the smallest squared horizontal distance to the column; mind2 (g, w)
  * float64 the smallest squared distance to the cell at (column g, dz), dz = -(w-1)/2 ..
- * (w-1)/2. Each cell searches the columns within its bound (near the sensor, where the reach is
- * small and the cells are many, the radius graph's few columns); a cell pair out of reach of
- * both cells, or already sharing a root, is not searched. */
+ * (w-1)/2; dim: the keys are (cx * dim + cy) * dim + cz, so a key / dim is the cell's xy-column.
+ * Each cell searches the columns within its bound (near the sensor, where the reach is small and
+ * the cells are many, the radius graph's few columns); a cell pair out of reach of both cells, or
+ * already sharing a root, is not searched. */
 PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
     PyObject *o_pts, *o_sc, *o_csc, *o_bd, *o_keys, *o_starts, *o_ends, *o_offs, *o_cm, *o_md, *o_parent;
     Py_buffer *bp, *bsc, *bcs, *bbd, *bk, *bs, *be, *bo, *bcm, *bm, *bpar;
     args_t A = {"union_find_scaled", 0};
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOO", &o_pts, &o_sc, &o_csc, &o_bd, &o_keys, &o_starts, &o_ends, &o_offs,
-                          &o_cm, &o_md, &o_parent))
+    long long dim;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLO", &o_pts, &o_sc, &o_csc, &o_bd, &o_keys, &o_starts, &o_ends, &o_offs,
+                          &o_cm, &o_md, &dim, &o_parent))
         return NULL;
     if (!(bp = arg(&A, o_pts, F64, 0, "pts")) || !(bsc = arg(&A, o_sc, F64, 0, "scale")) ||
         !(bcs = arg(&A, o_csc, F64, 0, "cscale")) || !(bbd = arg(&A, o_bd, F64, 0, "bound")) ||
@@ -137,14 +160,54 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "union_find_scaled: array sizes do not agree");
             goto fail;
         }
+        for (Py_ssize_t c = 0; c < m; c++)
+            if (ukeys[c] < 0 || (c > 0 && ukeys[c] <= ukeys[c - 1]) || dim <= 0) {
+                PyErr_SetString(PyExc_ValueError, "union_find_scaled: cell keys must be positive and increasing");
+                goto fail;
+            }
         for (Py_ssize_t g = 0; g < ncol; g++)
             if (offs[3 * g + 1] < -half || offs[3 * g + 2] > half || (g > 0 && colmin[g] < colmin[g - 1])) {
                 PyErr_SetString(PyExc_ValueError, "union_find_scaled: offsets outside the table or unsorted");
                 goto fail;
             }
         int64_t *cursor = (int64_t *)calloc(ncol > 0 ? ncol : 1, sizeof(int64_t));
+        int64_t *col_at = (int64_t *)malloc(sizeof(int64_t) * (size_t)(ncol > 0 ? ncol : 1));
         double *box = (double *)malloc(sizeof(double) * 6 * (size_t)(m > 0 ? m : 1)); /* per cell: lo, hi */
-        if (!cursor || !box) { free(cursor); free(box); PyErr_NoMemory(); goto fail; }
+        uint8_t *occ = NULL;
+        if (!cursor || !col_at || !box) { free(cursor); free(col_at); free(box); PyErr_NoMemory(); goto fail; }
+        /* Which xy-columns hold a cell: one bit each over the scan's xy extent and the reach around
+         * it, so that an empty neighbour column costs a bit test, not a cursor's walk. Column g's
+         * key offset is (dx * dim + dy) * dim with |dx|, |dy| far below dim / 2. */
+        int64_t reach_xy = 0;
+        for (Py_ssize_t g = 0; g < ncol; g++) {
+            int64_t dx, dy;
+            column_dxdy(offs[3 * g], dim, &dx, &dy);
+            if (llabs(dx) > reach_xy) reach_xy = llabs(dx);
+            if (llabs(dy) > reach_xy) reach_xy = llabs(dy);
+        }
+        int64_t xmin = 0, xmax = 0, ymin = 0, ymax = 0;
+        for (Py_ssize_t c = 0; c < m; c++) {
+            int64_t x = ukeys[c] / dim / dim, y = (ukeys[c] / dim) % dim;
+            if (c == 0 || x < xmin) xmin = x;
+            if (c == 0 || x > xmax) xmax = x;
+            if (c == 0 || y < ymin) ymin = y;
+            if (c == 0 || y > ymax) ymax = y;
+        }
+        xmin -= reach_xy; ymin -= reach_xy; xmax += reach_xy; ymax += reach_xy;
+        int64_t ny = ymax - ymin + 1, cells = (xmax - xmin + 1) * ny;
+        if (cells <= ((int64_t)1 << 28)) { /* 32 MB at most (a scan of 160 x 160 m takes 100 kB); else no bitmap */
+            occ = (uint8_t *)calloc((size_t)(cells / 8 + 1), 1);
+            if (!occ) { free(cursor); free(col_at); free(box); PyErr_NoMemory(); goto fail; }
+            for (Py_ssize_t c = 0; c < m; c++) {
+                int64_t at = (ukeys[c] / dim / dim - xmin) * ny + (ukeys[c] / dim) % dim - ymin;
+                occ[at >> 3] |= (uint8_t)(1u << (at & 7));
+            }
+        }
+        for (Py_ssize_t g = 0; g < ncol; g++) { /* column g's place in the bitmap, relative to a cell's */
+            int64_t dx, dy;
+            column_dxdy(offs[3 * g], dim, &dx, &dy);
+            col_at[g] = dx * ny + dy;
+        }
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t c = 0; c < m; c++) {
             double *bx = box + 6 * c;
@@ -158,50 +221,75 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                 }
             }
         }
-        for (Py_ssize_t c = 0; c < m; c++) {
-            int64_t s0 = starts[c], e0 = ends[c];
-            double bound2 = bound[c] * bound[c];
-            int64_t ra = find(parent, s0); /* kept up to date below: one find per cell, not per pair */
-            for (Py_ssize_t g = 0; g < ncol && colmin[g] < bound2; g++) {
-                int64_t base = ukeys[c] + offs[3 * g];
-                int64_t lo = base + offs[3 * g + 1], hi = base + offs[3 * g + 2];
-                int64_t c2 = cursor[g];
-                while (c2 < m && ukeys[c2] < lo) c2++;
-                cursor[g] = c2; /* lo grows with c: every cursor only moves on */
-                for (; c2 < m && ukeys[c2] <= hi; c2++) {
-                    double reach = csc[c] > csc[c2] ? csc[c] : csc[c2];
-                    if (mind2[g * w + (ukeys[c2] - base) + half] >= reach * reach) continue;
-                    int64_t rb = find(parent, starts[c2]);
-                    if (ra == rb) continue;
-                    /* The points' own boxes: no pair closer than the boxes' gap (exact in floating
-                     * point too: rounding is monotone, and the sums go in the same order), so a
-                     * gap beyond the reach skips the cell pair, and a point whose gap to the other
-                     * box is beyond its reach skips its row of tests. */
-                    const double *b2 = box + 6 * c2;
-                    if (box_gap2(box + 6 * c, b2) >= reach * reach) continue;
-                    int hit = 0;
-                    for (int64_t i = s0; i < e0 && !hit; i++) {
-                        const double *a = pts + 3 * i;
-                        double si = sc[i];
-                        double ri = si > csc[c2] ? si : csc[c2];
-                        if (point_gap2(a, b2) >= ri * ri) continue;
-                        for (int64_t j = starts[c2]; j < ends[c2]; j++) {
-                            const double *b = pts + 3 * j;
-                            double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
-                            double s = si > sc[j] ? si : sc[j];
-                            if (dx * dx + dy * dy + dz * dz < s * s) { hit = 1; break; }
+        /* The cells come in xy-columns (runs of one key / dim, by z): every cell of a run has the same
+         * neighbour columns, so each neighbour column is looked up once a run, and skipped for the
+         * whole run where it holds no cell within reach of the run's z span. */
+        for (Py_ssize_t c = 0; c < m;) {
+            int64_t run_id = ukeys[c] / dim;
+            Py_ssize_t cend = c + 1;
+            double run_bound2 = bound[c] * bound[c];
+            while (cend < m && ukeys[cend] / dim == run_id) {
+                double b2 = bound[cend] * bound[cend];
+                if (b2 > run_bound2) run_bound2 = b2;
+                cend++;
+            }
+            int64_t run_at = (run_id / dim - xmin) * ny + run_id % dim - ymin;
+            for (Py_ssize_t g = 0; g < ncol && colmin[g] < run_bound2; g++) {
+                int64_t off = offs[3 * g], dz_lo = offs[3 * g + 1], dz_hi = offs[3 * g + 2];
+                int64_t at = run_at + col_at[g];
+                if (occ && !(occ[at >> 3] & (1u << (at & 7)))) continue; /* empty: its cursor catches up later */
+                /* the runs come in key order: every cursor only moves on, and after the empty
+                 * columns it skipped it may lag far behind: gallop, then bisect */
+                int64_t c2 = seek(ukeys, m, cursor[g], ukeys[c] + off + dz_lo);
+                cursor[g] = c2;
+                if (c2 >= m || ukeys[c2] > ukeys[cend - 1] + off + dz_hi) continue;
+                int64_t first = c2; /* the first candidate of the current cell: moves on up the run */
+                for (Py_ssize_t cc = c; cc < cend; cc++) {
+                    if (!(colmin[g] < bound[cc] * bound[cc])) continue;
+                    int64_t base = ukeys[cc] + off;
+                    int64_t lo = base + dz_lo, hi = base + dz_hi;
+                    while (first < m && ukeys[first] < lo) first++;
+                    if (first >= m || ukeys[first] > hi) continue;
+                    int64_t s0 = starts[cc], e0 = ends[cc];
+                    int64_t ra = find(parent, s0);
+                    for (int64_t q = first; q < m && ukeys[q] <= hi; q++) {
+                        double reach = csc[cc] > csc[q] ? csc[cc] : csc[q];
+                        if (mind2[g * w + (ukeys[q] - base) + half] >= reach * reach) continue;
+                        int64_t rb = find(parent, starts[q]);
+                        if (ra == rb) continue;
+                        /* The points' own boxes: no pair closer than the boxes' gap (exact in
+                         * floating point too: rounding is monotone, and the sums go in the same
+                         * order), so a gap beyond the reach skips the cell pair, and a point whose
+                         * gap to the other box is beyond its reach skips its row of tests. */
+                        const double *b2 = box + 6 * q;
+                        if (box_gap2(box + 6 * cc, b2) >= reach * reach) continue;
+                        int hit = 0;
+                        for (int64_t i = s0; i < e0 && !hit; i++) {
+                            const double *a = pts + 3 * i;
+                            double si = sc[i];
+                            double ri = si > csc[q] ? si : csc[q];
+                            if (point_gap2(a, b2) >= ri * ri) continue;
+                            for (int64_t j = starts[q]; j < ends[q]; j++) {
+                                const double *b = pts + 3 * j;
+                                double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+                                double sj = si > sc[j] ? si : sc[j];
+                                if (dx * dx + dy * dy + dz * dz < sj * sj) { hit = 1; break; }
+                            }
                         }
-                    }
-                    if (hit) {
-                        if (ra < rb) parent[rb] = ra; else { parent[ra] = rb; ra = rb; }
+                        if (hit) {
+                            if (ra < rb) parent[rb] = ra; else { parent[ra] = rb; ra = rb; }
+                        }
                     }
                 }
             }
+            c = cend;
         }
         for (Py_ssize_t i = 0; i < n; i++) parent[i] = find(parent, i);
         Py_END_ALLOW_THREADS
         free(cursor);
+        free(col_at);
         free(box);
+        free(occ);
     }
     release_args(&A);
     Py_RETURN_NONE;

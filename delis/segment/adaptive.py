@@ -78,7 +78,8 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
     offs, colmin, mind2 = _offsets(2 * _OFFSET, side, max_scale, reach_cells)
     roots = np.empty(n, dtype=np.int64)
     union_find_scaled(np.ascontiguousarray(q[order]), ss, np.ascontiguousarray(cscale), np.ascontiguousarray(bound),
-                      np.ascontiguousarray(skey[starts]), starts.astype(np.int64), ends, offs, colmin, mind2, roots)
+                      np.ascontiguousarray(skey[starts]), starts.astype(np.int64), ends, offs, colmin, mind2,
+                      2 * _OFFSET, roots)
     is_root = roots == np.arange(n)
     comp = (np.cumsum(is_root) - 1)[roots]
     out = np.empty(n, dtype=np.int64)

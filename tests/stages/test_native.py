@@ -49,6 +49,27 @@ def test_union_find_scaled_is_the_adaptive_graph(seed):
         assert same_partition(adaptive_labels(pts, *args), ref.adaptive_components(pts, *args))
 
 
+def test_union_find_scaled_is_the_adaptive_graph_over_kilometres():
+    """Clumps far apart in x and y: the kernel's bitmap of occupied xy-columns would be too big,
+    so it goes without; and clumps beside empty columns near and far from the sensor."""
+    from delis.segment.adaptive import adaptive_labels
+
+    rng = np.random.default_rng(5)
+    far = np.concatenate([c + rng.normal(0, 0.3, (150, 3)) for c in ([0, 0, 0], [9000, 9000, 1], [-9000, 4000, 0])])
+    near = _clumps(7, 25, 30.0, 0.05, 500)
+    for pts in (far, near):
+        for args in [(0.35, 0.7, 15.0, 2.5), (0.3, 0.35, 10.0, 3.0)]:
+            assert same_partition(adaptive_labels(pts, *args), ref.adaptive_components(pts, *args))
+
+
+def test_union_find_scaled_refuses_unsorted_cells():
+    one = np.zeros((2, 3))
+    with pytest.raises(ValueError, match="union_find_scaled: cell keys"):
+        _native.union_find_scaled(one, np.ones(2), np.ones(2), np.ones(2), np.array([5, 3]), np.array([0, 1]),
+                                  np.array([1, 2]), np.zeros((0, 3), np.int64), np.zeros(0), np.zeros((0, 1)),
+                                  1 << 19, np.empty(2, np.int64))
+
+
 @pytest.mark.realdata
 def test_union_find_scaled_is_the_adaptive_graph_on_a_real_scan(object_root):
     """The kernel's pruning (cell pairs and points beyond reach of the other cell's points) keeps
