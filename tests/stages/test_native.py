@@ -330,6 +330,7 @@ def _edge_points(n, rng):
     return np.concatenate([edges, rng.normal(0, 25, (50000, 2)), odd]).astype(np.float32)
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered in cast:RuntimeWarning")  # the NaN points
 @pytest.mark.parametrize("n", [180, 1024, 2000, 2048, 2250, 4096])
 def test_azimuth_bins_are_numpys_at_the_edges(n):
     from delis.angles import azimuth_bins
@@ -344,6 +345,7 @@ def test_azimuth_bins_are_numpys_at_the_edges(n):
                                 unsure) < 0.02 * 50000 + len(x) - 50000
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered in cast:RuntimeWarning")  # the NaN points
 @pytest.mark.parametrize("low, step, h", [(-24.9, 0.42, 64), (-16.0, 2.0, 16), (-25.0, 0.2, 128), (-2.0, 0.35, 64)])
 def test_elevation_rows_are_numpys_at_the_edges(low, step, h):
     from delis.angles import elevation_rows
