@@ -103,6 +103,12 @@ class SceneConfig:
     max_curvature: float = 2.0e-4
     #: Parked vehicles per 100 m per side of the street (each side is either parked-up or not).
     parked_per_100m: float = 14.0
+    #: The smallest gap between two parked vehicles' boxes, metres (the gaps are this plus an
+    #: exponential draw). The labelled KITTI streets in ../shared show none under 0.78 m: 336
+    #: aligned pairs of Car and Van boxes within 40 m (object, object_fov, raw drive 0001 and
+    #: tracking 0000 labels; 10% under 0.98-1.47 m by source). 0.4 m until 2026-12-23, which put
+    #: 7% of the simulated gaps under 0.6 m, where the real streets have none.
+    parked_gap_min: float = 0.8
     #: Probability that a side of the street has a parking row.
     parking_side_prob: float = 0.7
     #: Moving vehicles on the road, per 100 m.

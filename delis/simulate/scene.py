@@ -289,7 +289,8 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), m
     for side, edge, _ in sides:
         if rng.random() > cfg.parking_side_prob:
             continue
-        mean_gap = max(100.0 / cfg.parked_per_100m - 4.5, 0.3)
+        # the mean spacing as it was with a 0.4 m floor: 4.5 m vehicles, 100 / parked_per_100m + 0.4 m
+        mean_gap = max(100.0 / cfg.parked_per_100m - 4.1 - cfg.parked_gap_min, 0.3)
         u = u_lo + rng.uniform(0, 5)
         flip = math.pi if rng.random() < 0.3 else 0.0
         while u < u_hi:
@@ -300,7 +301,7 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), m
             uc = u + l / 2
             v = edge - side * (w / 2 + rng.uniform(0.15, 0.45))
             put(prims, uc, v, flip + rng.normal(0, 0.04), t, (l, w, h), "parked")
-            u += l + rng.exponential(mean_gap) + 0.4
+            u += l + rng.exponential(mean_gap) + cfg.parked_gap_min
 
     # moving traffic in the lanes
     lanes = [k * 3.5 for k in range(-4, 5) if g.v_right + 1.4 < k * 3.5 < g.v_left - 1.4]

@@ -159,27 +159,31 @@ def test_the_command_line_takes_sensor(tmp_path):
     assert elev.max() < 15.5 and elev.min() > -15.5 and len(pts) < 30000   # 16 x 1800 rays at most
 
 
-def _recall(scan, det) -> float:
+def _found(scan, det) -> tuple[int, int]:
+    """(found, counted) Car, Pedestrian and Cyclist within 40 m of a labelled scan."""
     from delis.evaluate.segmentation import match_objects, object_point_sets
 
     labels = det.segment(scan).labels
     recs = [r for r in match_objects(labels, object_point_sets(scan))
             if r["status"] != "sparse" and r["range"] < 40 and r["type"] in ("Car", "Pedestrian", "Cyclist")]
-    return sum(r["status"] == "found" for r in recs) / len(recs)
+    return sum(r["status"] == "found" for r in recs), len(recs)
 
 
 @pytest.mark.slow
-def test_a_vlp16_scene_segments_better_with_the_vlp16_defaults(tmp_path):
+def test_vlp16_scenes_segment_better_with_the_vlp16_defaults(tmp_path):
     from delis.io.readers import open_input
     from delis.simulate.config import sensor_config
     from delis.simulate.writer import simulate
 
-    simulate(tmp_path, 1, 6, sensor=sensor_config("vlp16"))
-    scan = open_input(str(tmp_path))[0]
+    simulate(tmp_path, 6, 6, sensor=sensor_config("vlp16"))
+    own = hdl = counted = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        own, hdl = _recall(scan, delis.Detector(sensor="vlp16")), _recall(scan, delis.Detector())
-    assert own > hdl, (own, hdl)
+        vlp, default = delis.Detector(sensor="vlp16"), delis.Detector()
+        for scan in open_input(str(tmp_path)):
+            (a, n), (b, _) = _found(scan, vlp), _found(scan, default)
+            own, hdl, counted = own + a, hdl + b, counted + n
+    assert counted >= 12 and own > hdl, (own, hdl, counted)
 
 
 def test_the_simulators_hdl64_is_its_default_sensor():
