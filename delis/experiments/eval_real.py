@@ -21,7 +21,7 @@ from pathlib import Path
 from . import _lib as L
 from .data import cache_dir, clusters_dir, data_root, real_scans
 from .metrics import evaluate, headline_summary, summary_row
-from .prepare import load_prepared, prepare_sim, stage_key
+from .prepare import load_prepared, prepare_sim, simulator_key, stage_key
 from .recipe import EvalRecipe
 from .records import OOFRecords
 from .report import pct, tables
@@ -38,7 +38,8 @@ def default_cache() -> Path:
 
 
 def default_sim_dir() -> Path:
-    return cache_dir("eval_real") / "sim"
+    """``~/.cache/delis/eval_real/sim_<simulator_key>``: scenes of this simulator."""
+    return cache_dir("eval_real") / f"sim_{simulator_key()}"
 
 
 def default_out(recipe: EvalRecipe) -> Path:

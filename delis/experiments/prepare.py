@@ -199,10 +199,32 @@ def load_prepared(items: list[ScanRef], cache: Path, pcfg, min_points: int, tag:
     return out
 
 
+def simulator_key() -> str:
+    """Hash of the simulator's source (``delis/simulate/*.py``): the default folder of simulated
+    scenes is named by it, so that a changed simulator makes new scenes instead of reusing old ones."""
+    d = Path(L.segment_scan.__code__.co_filename).resolve().parent / "simulate"
+    h = hashlib.sha1()
+    for f in sorted(d.glob("*.py")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def scenes_key(sim_dir: Path, n_scenes: int) -> str:
+    """Hash of the first ``n_scenes`` scenes' files in ``sim_dir`` (scans and labels): the prepared
+    scenes are cached under it, so a folder simulated anew is never read through a stale cache."""
+    h = hashlib.sha1()
+    for f in sorted((sim_dir / "velodyne").glob("*.bin"))[:n_scenes]:
+        h.update(f.read_bytes())
+        for lab in sorted(sim_dir.glob(f"*/{f.stem}.txt")):
+            h.update(lab.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def prepare_sim(sim_dir: Path, n_scenes: int, seed: int, cache: Path, pcfg, min_points: int,
                 log=None) -> list[Prepared]:
     """The prepared data of ``n_scenes`` simulated scenes in ``sim_dir`` (simulated with ``seed``
-    first when the folder holds fewer), cached under ``cache / sim<seed>``; [] for 0 scenes."""
+    first when the folder holds fewer), cached under ``cache / sim<seed>_<scenes_key>``; [] for 0
+    scenes."""
     if not n_scenes:
         return []
     if not (sim_dir / "velodyne").is_dir() or len(list((sim_dir / "velodyne").glob("*.bin"))) < n_scenes:
@@ -211,4 +233,4 @@ def prepare_sim(sim_dir: Path, n_scenes: int, seed: int, cache: Path, pcfg, min_
         L.simulate(str(sim_dir), n_scenes, seed, overwrite=True, progress=False)
     ds = L.open_input(str(sim_dir))
     items = [ScanRef("sim", ds, i, "sim", "sim") for i in range(min(len(ds), n_scenes))]
-    return load_prepared(items, cache / f"sim{seed}", pcfg, min_points, "sim", log)
+    return load_prepared(items, cache / f"sim{seed}_{scenes_key(sim_dir, n_scenes)}", pcfg, min_points, "sim", log)

@@ -103,8 +103,11 @@ def run_lodo(real, sim, thesis, sources: set[str], r: TrainRecipe, fr: FoldRecip
     """{source/frame: probs} for every real scan, each from the PointNet of its own fold."""
     log = log or (lambda m: None)
     rec = r.as_dict() | ({"train_drives": fr.train_drives} if fr.train_drives else {})
-    key = hashlib.sha1(json.dumps({"r": rec, "s": sorted(sources), "g": fr.group_folds, "stage": stage},
-                                  sort_keys=True).encode()).hexdigest()[:10]
+    # the simulated scenes trained on are part of the key: their segments' bytes
+    scenes = (hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]
+              if "sim" in sources and sim else "")
+    key = hashlib.sha1(json.dumps({"r": rec, "s": sorted(sources), "g": fr.group_folds, "stage": stage}
+                                  | ({"sim": scenes} if scenes else {}), sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
         t = time.time()
