@@ -51,11 +51,16 @@ def band_of(r: float) -> str:
 
 
 def object_point_sets(scan, margin: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """[(type, point indices, box (7,))] for the labelled objects of a scan."""
+    """[(type, point indices, box (7,))] for the labelled objects of a scan: the points of its
+    instance where the scan has per-point labels (SemanticKITTI; ``delis simulate``'s scans,
+    :func:`delis.io.objects.label_instances`), else the points inside its box."""
     from ..geometry import points_in_boxes
 
     if scan.gt_boxes is None or not len(scan.gt_boxes):
         return []
+    ids = scan.extra.get("gt_instance_ids")   # a simulated scan: each object's own points
+    if ids is not None and scan.instance is not None:
+        return [(t, np.flatnonzero(scan.instance == i), b) for t, i, b in zip(scan.gt_types, ids, scan.gt_boxes)]
     keys = scan.extra.get("gt_instance_keys")
     if keys is not None and scan.instance is not None:
         k = (scan.semantic.astype(np.int64) << 16) | scan.instance.astype(np.int64)

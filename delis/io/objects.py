@@ -10,6 +10,8 @@ import glob
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
 from .base import Dataset, Scan
 from .kitti import gt_from_objects, read_calib, read_label, read_velodyne
@@ -35,6 +37,33 @@ def attach_object_gt(scan: Scan, root: Path, frame: str, labels: bool = True) ->
         scan.gt_boxes, scan.gt_types = gt_from_objects(scan.objects, scan.calib, str(label_path))
     if pl_path.exists():
         scan.semantic, scan.instance = read_point_labels(str(pl_path), len(scan.points))
+        ids = label_instances(scan)
+        if ids is not None:
+            scan.extra["gt_instance_ids"] = ids
+
+
+def label_instances(scan: Scan):
+    """(M,) the per-point instance of each labelled object, where the per-point labels follow
+    ``delis simulate``'s rule (the instance is the object's 1-based line in label_2, DontCare
+    lines last): then an object's points are the points its rays hit, range noise and all, not
+    the points inside its box. Simulated boxes are the shapes' own, so the noise puts a median
+    18% of a car's points just outside its box, where a KITTI annotator's box would hold them.
+    None where the labels do not follow the rule (checked: each line's instance must hold most
+    of the labelled points inside its box) or there are no objects."""
+    if scan.objects is None or scan.gt_boxes is None or scan.instance is None or not len(scan.gt_boxes):
+        return None
+    from ..geometry import points_in_boxes
+
+    lines = np.array([i + 1 for i, o in enumerate(scan.objects) if o.type != "DontCare"], dtype=np.int64)
+    if len(lines) != len(scan.gt_boxes):
+        return None
+    inside = points_in_boxes(scan.points, scan.gt_boxes, 0.0)
+    for line, m in zip(lines, inside):
+        held = scan.instance[m]
+        held = held[held > 0]
+        if len(held) and np.count_nonzero(held == line) * 2 <= len(held):
+            return None
+    return lines
 
 
 class KittiObjectRoot(Dataset):
