@@ -83,14 +83,17 @@ def main(argv):
               "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102. A sensor with denser "
               "rings (OS1-128, f = 0.85) keeps the HDL-64E's reach and ground: the reach shrunk by f split one "
               "more pedestrian (23/30 against 24/30).")
-        print("\nWhat blocks the target: the simulated HDL-64E itself, with the defaults tuned on real KITTI "
-              "scans, stays under 90% for Car and Pedestrian, mostly by merges (parked rows, pedestrians by "
-              "cars or walls), so no profile rule reaches it on these streets; the sparse sensors lose more "
-              "objects to the ground (missed). Pedestrians and cyclists are few here (1-24 per profile): "
-              "their figures move by 4-100 points per object. The models trained here name more objects than "
-              "the bundled one on every sparse profile, but at 9-12 false alarms per scan against 0.5-1.3: "
-              "25 epochs on 60 scenes, no shape trees, and no Misc prior tuned; a fair trained model needs more "
-              "than this script spends.")
+        print("\nWhat blocks the target: cars reach it on every profile (93-98%) since each simulated object is "
+              "counted by its own points (its instance in labels/; counted by its box, as before 2026-12-23, "
+              "the range noise left a median 18% of a car's points outside the box, and cars stayed at "
+              "75-88%). Pedestrians do not (71-86%): nearly all the misses are merges, on the simulated "
+              "HDL-64E 7 of 7 (with a car 2, another pedestrian 2, a van and pedestrians 2, a wall 1), the "
+              "adaptive graph's known weakness (touching objects merge; docs/limits.md). Pedestrians and "
+              "cyclists are few here (1-24 per profile): their figures move by 4-100 points per object. The "
+              "models trained here name more objects than the bundled one on every profile, but at 7-10 "
+              "false alarms per scan against 0.25-0.9: 25 epochs on 60 scenes, no shape trees, and no Misc "
+              "prior tuned; a fair trained model needs more than this script spends. The reach and ground "
+              "rules above were chosen with the objects counted by their boxes.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")
         print("| sensor | beams | ring spacing, deg | columns | f | xy_reach | z_reach | reach_range | "
               "max_reach_scale | ground rings | ground_distance |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
