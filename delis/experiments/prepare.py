@@ -210,13 +210,14 @@ def simulator_key() -> str:
 
 
 def scenes_key(sim_dir: Path, n_scenes: int) -> str:
-    """Hash of the first ``n_scenes`` scenes' files in ``sim_dir`` (scans and labels): the prepared
-    scenes are cached under it, so a folder simulated anew is never read through a stale cache."""
+    """Hash of the first ``n_scenes`` scenes' files in ``sim_dir`` (the scans, their label_2, calib
+    and per-point labels): the prepared scenes are cached under it, so a folder simulated anew is
+    never read through a stale cache."""
     h = hashlib.sha1()
     for f in sorted((sim_dir / "velodyne").glob("*.bin"))[:n_scenes]:
-        h.update(f.read_bytes())
-        for lab in sorted(sim_dir.glob(f"*/{f.stem}.txt")):
-            h.update(lab.read_bytes())
+        for part in sorted(sim_dir.glob(f"*/{f.stem}.*")):
+            h.update(part.relative_to(sim_dir).as_posix().encode())
+            h.update(part.read_bytes())
     return h.hexdigest()[:12]
 
 
