@@ -19,7 +19,7 @@ def test_a_simulated_objects_points_are_the_points_its_rays_hit(tmp_path):
         objs = object_point_sets(scan)
         inside = points_in_boxes(scan.points, scan.gt_boxes, 0.0)
         outside_share = []
-        for (typ, idx, box), i, m in zip(objs, ids, inside):
+        for (_, idx, _), i, m in zip(objs, ids, inside):
             assert np.array_equal(idx, np.flatnonzero(scan.instance == i))
             hit = m & (scan.instance > 0)   # the box's points of some object (not road, not stuff)
             if hit.sum() >= 20:             # are nearly all this one's
