@@ -13,6 +13,7 @@ pyproject puts tests/ on the path). Two markers, declared in pyproject.toml:
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -163,3 +164,11 @@ CALIB_TEXT = """P2: 7.070493e+02 0.0 6.040814e+02 4.575831e+01 0.0 7.070493e+02 
 R0_rect: 9.999128e-01 1.009263e-02 -8.511932e-03 -1.012729e-02 9.999406e-01 -4.037671e-03 8.470675e-03 4.123522e-03 9.999556e-01
 Tr_velo_to_cam: 6.927964e-03 -9.999722e-01 -2.757829e-03 -2.457729e-02 -1.162982e-03 2.749836e-03 -9.999955e-01 -6.127237e-02 9.999753e-01 6.931141e-03 -1.143899e-03 -3.321029e-01
 """
+
+
+def unblock_fifo(fifo) -> None:
+    """Let a reader blocked opening ``fifo`` go on (it then fails to read it: no scan comes of it)."""
+    try:
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+    except OSError:   # no reader there (yet, or any more)
+        pass

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CALIB_TEXT, synthetic_scan, write_object_root
+from conftest import CALIB_TEXT, synthetic_scan, unblock_fifo, write_object_root
 
 from conftest import REPO
 
@@ -134,14 +134,6 @@ def test_no_calib_means_no_txt_and_a_warning(tmp_path):
     assert err.count("no calib") == 1          # said once, not once a scan
 
 
-def _unblock_fifo(fifo) -> None:
-    """Let a reader blocked opening ``fifo`` go on (it then fails to read it: no scan comes of it)."""
-    try:
-        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-    except OSError:   # no reader there (yet, or any more)
-        pass
-
-
 @pytest.mark.slow
 def test_ctrl_c_in_run_leaves_no_partial_file_and_says_how_many_finished(tmp_path):
     """Defect 13 (second half), and --jobs: Ctrl-C leaves whole files only.
@@ -165,7 +157,7 @@ def test_ctrl_c_in_run_leaves_no_partial_file_and_says_how_many_finished(tmp_pat
                 time.sleep(0.05)
             p.send_signal(signal.SIGINT)
             while p.poll() is None and time.time() < deadline:
-                _unblock_fifo(fifo)
+                unblock_fifo(fifo)
                 time.sleep(0.05)
             _, err = p.communicate(timeout=60)
         finally:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import OBJECT_ROOT, RAW_DRIVE as DRIVE, SEQUENCE, need, small_drive
+from conftest import OBJECT_ROOT, RAW_DRIVE as DRIVE, SEQUENCE, need, small_drive, unblock_fifo
 from delis.cli import main
 
 
@@ -199,10 +199,7 @@ def test_ctrl_c_while_workers_collect_the_training_data(tmp_path):
         assert len(_children(p.pid)) >= 2, "the workers did not start"
         os.killpg(p.pid, signal.SIGINT)
         while p.poll() is None and time.time() < deadline:
-            try:   # let a worker waiting on the pipe go on (it reads nothing of use)
-                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-            except OSError:
-                pass
+            unblock_fifo(fifo)   # a reader waiting on the pipe goes on
             time.sleep(0.05)
         stdout, err = p.communicate(timeout=60)
     finally:

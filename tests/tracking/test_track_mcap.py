@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLE, delis, read_mcap, small_drive, synthetic_scan
+from conftest import SAMPLE, delis, read_mcap, small_drive, synthetic_scan, unblock_fifo
 from test_track import CALIB, small_tracking
 
 pytest.importorskip("mcap", reason="writing the detections MCAP needs mcap: pip install 'delis[mcap]'")
@@ -172,10 +172,7 @@ def test_ctrl_c_in_track_keeps_the_scans_written_in_a_whole_mcap(tmp_path):
             time.sleep(0.05)
         p.send_signal(signal.SIGINT)
         while p.poll() is None and time.time() < deadline:
-            try:   # let a reader waiting on the pipe go on
-                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-            except OSError:
-                pass
+            unblock_fifo(fifo)   # a reader waiting on the pipe goes on
             time.sleep(0.05)
         _, err = p.communicate(timeout=60)
     finally:
