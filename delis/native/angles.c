@@ -60,6 +60,21 @@ static inline int near_edge(double v, double eps) {
     return (f < eps) | (f > 1.0 - eps);
 }
 
+/* The buffers both kernels take: two float32 inputs a b (m,), out (m,) int64 and unsure (m,)
+ * uint8, into b[0..3]; their length m, or -1 with the error set (named after the kernel). */
+static Py_ssize_t bin_buffers(args_t *A, PyObject *oa, PyObject *ob, PyObject *oo, PyObject *ou, const char *na,
+                              const char *nb, Py_buffer **b) {
+    if (!(b[0] = arg(A, oa, F32, 0, na)) || !(b[1] = arg(A, ob, F32, 0, nb)) || !(b[2] = arg(A, oo, I64, 1, "out")) ||
+        !(b[3] = arg(A, ou, U8, 1, "unsure")))
+        return -1;
+    Py_ssize_t m = b[0]->len / 4;
+    if (b[1]->len / 4 != m || b[2]->len / 8 != m || b[3]->len != m) {
+        PyErr_Format(PyExc_ValueError, "%s: array sizes do not agree", A->fn);
+        return -1;
+    }
+    return m;
+}
+
 /* azimuth_bins(x, y, offset, scale, n, eps, out, unsure)
  * x y (m,) float32; offset scale: the float32 constants of numpy's
  * ((arctan2(y, x) + offset) * scale).astype(int64) % n (offset just over pi, so the value is not
@@ -72,23 +87,17 @@ PyObject *py_azimuth_bins(PyObject *self, PyObject *args) {
     Py_ssize_t n;
     args_t A = {"azimuth_bins", 0};
     if (!PyArg_ParseTuple(args, "OOddndOO", &ox, &oy, &offset, &scale, &n, &eps, &oo, &ou)) return NULL;
-    Py_buffer *bx, *by, *bo, *bu;
-    if (!(bx = arg(&A, ox, F32, 0, "x")) || !(by = arg(&A, oy, F32, 0, "y")) || !(bo = arg(&A, oo, I64, 1, "out")) ||
-        !(bu = arg(&A, ou, U8, 1, "unsure")))
-        goto fail;
-    Py_ssize_t m = bx->len / 4, count = 0;
-    if (by->len / 4 != m || bo->len / 8 != m || bu->len != m) {
-        PyErr_SetString(PyExc_ValueError, "azimuth_bins: array sizes do not agree");
-        goto fail;
-    }
+    Py_buffer *b[4];
+    Py_ssize_t m = bin_buffers(&A, ox, oy, oo, ou, "x", "y", b), count = 0;
+    if (m < 0) goto fail;
     if (n <= 0 || !(eps > 0 && eps < 0.5) || !(offset >= 3.1415926535897931)) {
         PyErr_SetString(PyExc_ValueError, "azimuth_bins: n must be positive, eps in (0, 0.5) and offset at least pi");
         goto fail;
     }
     {
-        const float *x = (const float *)bx->buf, *y = (const float *)by->buf;
-        int64_t *out = (int64_t *)bo->buf;
-        uint8_t *unsure = (uint8_t *)bu->buf;
+        const float *x = (const float *)b[0]->buf, *y = (const float *)b[1]->buf;
+        int64_t *out = (int64_t *)b[2]->buf;
+        uint8_t *unsure = (uint8_t *)b[3]->buf;
         double v[CHUNK];
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
@@ -125,23 +134,17 @@ PyObject *py_elevation_rows(PyObject *self, PyObject *args) {
     Py_ssize_t h;
     args_t A = {"elevation_rows", 0};
     if (!PyArg_ParseTuple(args, "OOdddndOO", &oz, &or_, &deg, &low, &step, &h, &eps, &oo, &ou)) return NULL;
-    Py_buffer *bz, *br, *bo, *bu;
-    if (!(bz = arg(&A, oz, F32, 0, "z")) || !(br = arg(&A, or_, F32, 0, "rb")) || !(bo = arg(&A, oo, I64, 1, "out")) ||
-        !(bu = arg(&A, ou, U8, 1, "unsure")))
-        goto fail;
-    Py_ssize_t m = bz->len / 4, count = 0;
-    if (br->len / 4 != m || bo->len / 8 != m || bu->len != m) {
-        PyErr_SetString(PyExc_ValueError, "elevation_rows: array sizes do not agree");
-        goto fail;
-    }
+    Py_buffer *b[4];
+    Py_ssize_t m = bin_buffers(&A, oz, or_, oo, ou, "z", "rb", b), count = 0;
+    if (m < 0) goto fail;
     if (h <= 0 || !(step > 0) || !(deg > 0) || !(eps > 0 && eps < 0.5)) {
         PyErr_SetString(PyExc_ValueError, "elevation_rows: h, deg and step must be positive and eps in (0, 0.5)");
         goto fail;
     }
     {
-        const float *z = (const float *)bz->buf, *rb = (const float *)br->buf;
-        int64_t *out = (int64_t *)bo->buf;
-        uint8_t *unsure = (uint8_t *)bu->buf;
+        const float *z = (const float *)b[0]->buf, *rb = (const float *)b[1]->buf;
+        int64_t *out = (int64_t *)b[2]->buf;
+        uint8_t *unsure = (uint8_t *)b[3]->buf;
         const double top = (double)(h - 1);
         double v[CHUNK];
         Py_BEGIN_ALLOW_THREADS
