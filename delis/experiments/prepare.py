@@ -24,10 +24,15 @@ from .data import ScanRef
 PREP_VERSION = "1"  # bump when prepare_scan changes what it stores
 
 
+def _package() -> Path:
+    """The folder of the delis package whose code runs."""
+    return Path(L.segment_scan.__code__.co_filename).resolve().parent
+
+
 def stage_key(pcfg) -> str:
     """Hash of the segmentation settings and the source of every stage before the classifier."""
     h = hashlib.sha1(repr(pcfg).encode())
-    d = Path(L.segment_scan.__code__.co_filename).resolve().parent  # the delis package
+    d = _package()
     files = []
     for pattern in L.STAGE_SOURCES:
         hit = list(d.glob(pattern))
@@ -202,7 +207,7 @@ def load_prepared(items: list[ScanRef], cache: Path, pcfg, min_points: int, tag:
 def simulator_key() -> str:
     """Hash of the simulator's source (``delis/simulate/*.py``): the default folder of simulated
     scenes is named by it, so that a changed simulator makes new scenes instead of reusing old ones."""
-    d = Path(L.segment_scan.__code__.co_filename).resolve().parent / "simulate"
+    d = _package() / "simulate"
     h = hashlib.sha1()
     for f in sorted(d.glob("*.py")):
         h.update(f.read_bytes())
