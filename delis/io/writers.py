@@ -6,10 +6,13 @@ crash never leaves half a file; an existing file is replaced only when asked to.
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import struct
 import tempfile
 import zipfile
+import zlib
 
 import numpy as np
 
@@ -70,14 +73,75 @@ def save_npz(f, arrays: dict) -> None:
     """``np.savez(f, **arrays)`` with fixed member dates and order: byte for byte reproducible.
 
     Uncompressed (ZIP_STORED), one ``<name>.npy`` per array in the order given, readable by
-    ``np.load``. Object arrays are refused (``allow_pickle=False``).
+    ``np.load``. Object arrays are refused (``allow_pickle=False``). The bytes are those of
+    :func:`save_npz_zipfile` (the zipfile module writing each member through ``np.save``'s format,
+    tested), assembled here in one pass: zipfile writes a member's header twice and its data in
+    chunks, which took some 2 ms of a scan's 60.
     """
+    members = [(name + ".npy", np.asanyarray(value)) for name, value in arrays.items()]
+    try:
+        base = f.tell()  # zipfile's offsets count from the start of the file, not of the archive
+    except (AttributeError, OSError):
+        base = 0
+    if not all(_plain_member(n, a) for n, a in members) or base + sum(a.nbytes for _, a in members) > 1 << 31:
+        save_npz_zipfile(f, arrays)  # zip64 records, other header versions: zipfile knows them
+        return
+    offset, infos = base, []
+    for name, a in members:
+        head = io.BytesIO()
+        np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(a))
+        head, data = head.getvalue(), a.tobytes()
+        info = _member_info(name)
+        info.file_size = info.compress_size = len(head) + len(data)
+        info.CRC = zlib.crc32(data, zlib.crc32(head))
+        info.header_offset = offset
+        local = info.FileHeader(True)  # with the zip64 extra, as ZipFile.open(..., force_zip64=True)
+        f.write(local)
+        f.write(head)
+        f.write(data)
+        offset += len(local) + info.file_size
+        infos.append(info)
+    central = b"".join(_central_record(info) for info in infos)
+    f.write(central)
+    f.write(struct.pack(zipfile.structEndArchive, zipfile.stringEndArchive, 0, 0, len(infos), len(infos),
+                        len(central), offset, 0))
+
+
+_CENTRAL = struct.Struct(zipfile.structCentralDir)
+
+
+def _member_info(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=NPZ_DATE)
+    info.compress_type = zipfile.ZIP_STORED
+    info.external_attr = 0o600 << 16
+    return info
+
+
+def _plain_member(name: str, a: np.ndarray) -> bool:
+    """Whether :func:`save_npz` assembles this member itself: an ASCII name, a C-ordered array of
+    a plain dtype (no objects or fields), whose header fits the format's version 1.0, well under
+    the zip64 limit (and the whole archive is too); anything else goes through the zipfile module."""
+    return (name.isascii() and type(a) is np.ndarray and a.flags.c_contiguous and not a.dtype.hasobject
+            and a.dtype.names is None and a.ndim < 64 and a.nbytes < 1 << 30)
+
+
+def _central_record(info: zipfile.ZipInfo) -> bytes:
+    """The central directory entry zipfile writes for a member under 4 GiB at an offset under 4 GiB."""
+    dt = info.date_time
+    dosdate = (dt[0] - 1980) << 9 | dt[1] << 5 | dt[2]
+    dostime = dt[3] << 11 | dt[4] << 5 | (dt[5] // 2)
+    name = info.filename.encode("ascii")
+    return _CENTRAL.pack(zipfile.stringCentralDir, info.create_version, info.create_system, info.extract_version,
+                         info.reserved, info.flag_bits, info.compress_type, dostime, dosdate, info.CRC,
+                         info.compress_size, info.file_size, len(name), 0, 0, 0, info.internal_attr,
+                         info.external_attr, info.header_offset) + name
+
+
+def save_npz_zipfile(f, arrays: dict) -> None:
+    """The zipfile module's way to :func:`save_npz`'s bytes (the reference; any member)."""
     with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as z:
         for name, value in arrays.items():
-            info = zipfile.ZipInfo(name + ".npy", date_time=NPZ_DATE)
-            info.compress_type = zipfile.ZIP_STORED
-            info.external_attr = 0o600 << 16
-            with z.open(info, "w", force_zip64=True) as member:
+            with z.open(_member_info(name + ".npy"), "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
