@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _lib as L
-from .data import RAW_DRIVE, cache_dir, data_root, drive_map
+from .data import RAW_DRIVE, cache_dir, data_root, drive_map, locked_drives
 from .prepare import stage_key
 from .recipe import BoxEvalRecipe, ScoreRecipe
 from .records import OOFRecords
@@ -68,7 +68,7 @@ def gather(sources=None, raw_step: int = 1, min_points: int = 10, cfg=None, keep
     cfg = cfg or L.PipelineConfig()
     sources = box_sources() if sources is None else sources
     tables: dict = {}
-    objects, frames = [], []
+    objects, frames, shut = [], [], locked_drives()
     for src in sources:
         if not src.exists():
             raise L.DelisError("real data not found", src)
@@ -79,6 +79,8 @@ def gather(sources=None, raw_step: int = 1, min_points: int = 10, cfg=None, keep
             if scan.gt_boxes is None:
                 continue
             drive = drive_of(ds, i, tables)
+            if drive.removesuffix("_sync") in shut:  # the locked drive: no setting is chosen on it
+                continue
             segs = L.segment_scan(scan, cfg)
             ground = L.cluster_ground(segs.context, segs.boxes)
             objs = L.object_point_sets(scan)

@@ -35,6 +35,17 @@ _TRACKING = re.compile(r"[Tt]racking (?:sequence )?(\d{4}) is (?:KITTI )?raw dri
 
 RAW_DRIVE = "2011_09_26_drive_0001"
 
+#: The locked drive (issue 23): set aside on 2026-12-23, with the drives of its place, so that no
+#: choice sees it from then on. Every experiment leaves it out (:func:`real_scans`, the
+#: segmentation study's :func:`delis.experiments.segmentation.sources`, the box study); only
+#: ``scripts/eval/eval_real.py --report-locked`` reads it, to report on it once, beside the
+#: leave-one-place-out figures. Object frame 000010: 8 cars and a pedestrian on a street of drive
+#: 0036, new in the third round of data and never trained on by the bundled models (their 38 real
+#: scans came before it). The defaults of the segmenter, the boxes and the scores were chosen in
+#: leave-one-drive-out runs in which it was one fold among 23 (issue 23's round), so it is locked
+#: from that date, not from the start.
+LOCKED_DRIVES = ("2011_09_26_drive_0036",)
+
 
 class DataError(L.DelisError):
     """Shared data that is missing or does not say what the folds need."""
@@ -189,12 +200,17 @@ def tracklet_extras(path: Path) -> dict[int, list[tuple[int, int]]]:
     return {f: [(p.track, p.occlusion) for p in poses] for f, poses in L.read_tracklet_poses(str(path)).items()}
 
 
-def real_scans(root: str | os.PathLike | None = None, raw_step: int = 5, by: str = "place", log=None) -> list[ScanRef]:
+def real_scans(root: str | os.PathLike | None = None, raw_step: int = 5, by: str = "place", log=None,
+               locked: str = "out") -> list[ScanRef]:
     """Every labelled real scan of the data root: the object frames (object/, object_fov/), every
     ``raw_step``-th scan of the raw drive (its tracklets) and of each tracking sequence (source
     ``tracking``; its drive from tracking/SOURCES.md), and every SemanticKITTI sequence (source
     ``semantic``; a sequence is its own drive, ``semantic_<name>``, as its SOURCES.md asks).
-    ``by``: "place" (drives that share a place make one fold) or "drive"."""
+    ``by``: "place" (drives that share a place make one fold) or "drive". ``locked``: "out" leaves
+    out the folds that hold a drive of :data:`LOCKED_DRIVES`, "in" keeps them (the locked report
+    alone)."""
+    if locked not in ("out", "in"):
+        raise ValueError(f"locked must be 'out' or 'in', not {locked!r}")
     lay = Layout(data_root(root))
     log = log or (lambda m: None)
     items: list[tuple] = []
@@ -249,4 +265,25 @@ def real_scans(root: str | os.PathLike | None = None, raw_step: int = 5, by: str
         folds = {d: d for d in drives}
     else:
         raise ValueError(f"by must be 'place' or 'drive', not {by!r}")
-    return [ScanRef(src, ds, i, drive, folds[drive], ex) for src, ds, i, drive, ex in items]
+    shut = locked_folds(folds) if locked == "out" else set()
+    return [ScanRef(src, ds, i, drive, folds[drive], ex) for src, ds, i, drive, ex in items
+            if folds[drive] not in shut]
+
+
+def locked_folds(folds: dict[str, str]) -> set[str]:
+    """The folds (of {drive: fold}) that hold a drive of :data:`LOCKED_DRIVES`: its whole place."""
+    return {folds[d] for d in LOCKED_DRIVES if d in folds}
+
+
+def locked_drives(root: str | os.PathLike | None = None) -> set[str]:
+    """:data:`LOCKED_DRIVES` and every drive that shares a place with one (the place lines of the
+    data root's SOURCES.md files), for the studies that read the folders themselves."""
+    lay = Layout(data_root(root))
+    frame_drives: dict[str, str] = {}
+    for folder in lay.objects.values():
+        frame_drives.update(drive_map(folder / "SOURCES.md", missing_ok=True))
+    out = set(LOCKED_DRIVES)
+    for g in place_groups(lay.sources_files(), frame_drives):
+        if g & out:
+            out |= g
+    return out

@@ -18,14 +18,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import _lib as L
-from .data import cache_dir, clusters_dir, data_root, real_scans
+from .data import LOCKED_DRIVES, cache_dir, clusters_dir, data_root, locked_folds, real_scans
 from .metrics import evaluate, headline_summary, summary_row
 from .prepare import load_prepared, prepare_sim, simulator_key, stage_key
 from .recipe import EvalRecipe
 from .records import OOFRecords
 from .report import pct, tables
-from .selection import FA_BUDGET, NEAR_RANGE, PRIOR_GRID, WEIGHT_GRID, nested_prior, nested_weights
+from .selection import FA_BUDGET, NEAR_RANGE, PRIOR_GRID, WEIGHT_GRID, nested_prior, nested_weights, scan_weights
 from .training import run_lodo, run_shape_lodo
 
 
@@ -66,7 +68,9 @@ def load(recipe: EvalRecipe, root=None, cache: Path | None = None, sim_dir: Path
     cache = Path(cache or default_cache()) / key
     cache.mkdir(parents=True, exist_ok=True)
     fr, tr = recipe.folds, recipe.train
-    real = load_prepared(real_scans(root, fr.raw_step, fr.by, log), cache / "real", pcfg, fr.min_points, "real", log)
+    locked = "in" if recipe.report_locked else "out"
+    real = load_prepared(real_scans(root, fr.raw_step, fr.by, log, locked=locked), cache / "real", pcfg,
+                         fr.min_points, "real", log)
     sim = prepare_sim(Path(sim_dir or default_sim_dir()), tr.sim_scenes, tr.sim_seed, cache, pcfg, fr.min_points, log)
     tfile = clusters_dir(root) / "train.npz"
     thesis = L.load_cluster_file(tfile) if tfile.exists() else None
@@ -102,7 +106,11 @@ def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, 
         report = ablation(data, recipe, command, say)
         name = "ablation.json"
     else:
-        report, headline = main_run(data, recipe, sources, command, say, out)
+        shut = locked_folds({d.drive: d.fold for d in data.real}) if recipe.report_locked else set()
+        rest = dataclasses.replace(data, real=[d for d in data.real if d.fold not in shut])
+        report, headline = main_run(rest, recipe, sources, command, say, out)
+        if recipe.report_locked:
+            report["locked"] = locked_run(data, rest, recipe, sources, report, say)
         name = "report.json"
     report["seconds"] = round(time.time() - t0, 1)
     text = json.dumps(report, indent=1, default=str)
@@ -156,6 +164,49 @@ def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, 
                 "grid": PRIOR_GRID, "budget": FA_BUDGET}
     OOFRecords.from_prepared(real, probs, shape, weights).save(out / "oof_clusters.npz")
     return report, headline
+
+
+def locked_run(data: Loaded, rest: Loaded, recipe: EvalRecipe, sources: set[str], report: dict, say) -> dict:
+    """The locked drive's figures (:data:`delis.experiments.data.LOCKED_DRIVES`), once: its fold's
+    PointNet and trees trained on every other fold, with the combination's weights and the Misc
+    prior chosen on all of them (``report``'s "on every fold" choices of :func:`main_run`), and the
+    bundled models with their defaults, which never trained on it."""
+    real, fr, tr = data.real, recipe.folds, recipe.train
+    shut = sorted({d.fold for d in real} - {d.fold for d in rest.real})
+    if not shut:
+        raise L.DelisError("no scan of the locked drives (" + ", ".join(LOCKED_DRIVES) + ") in the data", data_root())
+    locked = [d for d in real if d.fold in shut]
+    only = dataclasses.replace(fr, folds=tuple(shut))
+    pred = data.cache / "pred"
+    probs = run_lodo(real, data.sim, data.thesis, sources, tr, only, data.stage, pred, "main", log)
+    out: dict = {"folds": shut, "scans": len(locked)}
+    runs = []
+    if recipe.shape:
+        shape = run_shape_lodo(real, only, tr.seed, data.stage, pred, data.thesis if "thesis" in sources else None, log)
+        w = tuple(report["weights"]["all_folds"])
+        prior = report["combined"]["nested"]["prior_all_folds"]
+        mine = {d.key: L.with_misc_prior(L.combine(probs[d.key], shape[d.key], scan_weights(d, *w)), L.CLASSES, prior)
+                for d in locked}
+        runs.append(("fold", f"the recipe's PointNet and trees trained on the other {len(rest.real)} scans, weights "
+                             f"{w} and Misc prior {prior} chosen on them", mine))
+    else:
+        runs.append(("fold", "the recipe's PointNet trained on the other scans", probs))
+    clf = L.Classifier(threads=1)
+    bundled = {}
+    for d in locked:
+        segs = L.segment_scan(d.scan(), L.PipelineConfig())
+        if len(segs) != len(d.boxes):
+            raise L.DelisError(f"the default pipeline gives {len(segs)} clusters, the prepared scan "
+                               f"{len(d.boxes)}: a stale cache", d.key)
+        bundled[d.key] = clf.predict_segments(segs) if len(segs) else np.zeros((0, len(L.CLASSES)))
+    runs.append(("bundled", f"the bundled models and their defaults (Misc prior {clf.misc_bias:g}), trained "
+                            f"before the drive arrived", bundled))
+    for name, title, pr in runs:
+        rep = evaluate(locked, pr, 0.0)
+        say(f"\n### The locked drive ({', '.join(shut)}; {len(locked)} scans), reported once: {title}\n")
+        say(tables(rep, prior="as chosen (above)"))
+        out[name] = {k: v for k, v in rep.items() if k != "objects"} | {"summary": summary_row(rep)}
+    return out
 
 
 #: the ablation's variants: (name, training sources, changes to the training recipe)

@@ -67,13 +67,16 @@ class EvalRecipe:
     """A leave-one-place-out evaluation (:func:`delis.experiments.eval_real.run`).
 
     shape: also the shape model and the combination; misc_bias: the Misc priors the tables are
-    printed at; ablation: the ablation's variants instead of the main run."""
+    printed at; ablation: the ablation's variants instead of the main run; report_locked: after
+    the main run, the figures of the locked drive (:data:`delis.experiments.data.LOCKED_DRIVES`,
+    which every run leaves out otherwise)."""
 
     train: TrainRecipe = TrainRecipe()
     folds: FoldRecipe = FoldRecipe()
     shape: bool = True
     misc_bias: tuple[float, ...] = (0.0, 1.0)
     ablation: bool = False
+    report_locked: bool = False
 
     def as_dict(self) -> dict:
         """report.json's "recipe" (the training recipe, and the learning curve's drawn drives)."""

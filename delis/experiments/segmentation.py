@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _lib as L
-from .data import data_root, drive_map
+from .data import data_root, drive_map, locked_drives
 
 MAX_RANGE = 40.0
 COLUMNS = [("found", "found"), ("split_v", "split_vertical"), ("split_o", "split_other"),
@@ -55,7 +55,7 @@ def prepare(pcfg, raw_step: int = 1, names=None, root=None):
     """Read every labelled scan once and run ground removal and crop on it (independent of the
     segmentation settings). Returns a list of dicts (source, drive, frame, xyz, ground, kept,
     objects, tracks)."""
-    scans = []
+    scans, shut = [], locked_drives(root)
     for name, path, group, tracks, step in sources(raw_step, root):
         if names and name not in names:
             continue
@@ -70,6 +70,8 @@ def prepare(pcfg, raw_step: int = 1, names=None, root=None):
             g = L.ground_mask(pts, pcfg.ground)
             kept = ~g & L.crop_mask(pts, pcfg.crop, scan.calib, scan.path)
             stem = Path(scan.path).stem
+            if group(stem) in shut:  # the locked drive: no setting is chosen on it
+                continue
             tids = tracks.get(int(stem), []) if tracks is not None else None
             scans.append(dict(source=name, drive=group(stem), frame=scan.frame,
                               xyz=np.ascontiguousarray(pts[:, :3], dtype=np.float64), ground=g, kept=kept,

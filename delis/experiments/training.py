@@ -106,7 +106,9 @@ def run_lodo(real, sim, thesis, sources: set[str], r: TrainRecipe, fr: FoldRecip
     # the simulated scenes trained on are part of the key: their segments' bytes
     scenes = (hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]
               if "sim" in sources and sim else "")
-    key = hashlib.sha1(json.dumps({"r": rec, "s": sorted(sources), "g": fr.group_folds, "stage": stage}
+    # and so are the folds there are to train on (the locked drive is one of them, or not)
+    key = hashlib.sha1(json.dumps({"r": rec, "s": sorted(sources), "g": fr.group_folds, "stage": stage,
+                                   "folds": sorted({d.fold for d in real})}
                                   | ({"sim": scenes} if scenes else {}), sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
@@ -184,7 +186,7 @@ def run_shape_lodo(real, fr: FoldRecipe, seed: int, stage: str, pred_cache: Path
     log = log or (lambda m: None)
     extra = thesis_shape_rows(thesis)
     spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
-            "crops": True}
+            "crops": True, "folds": sorted({d.fold for d in real})}
     if fr.train_drives:
         spec["train_drives"] = fr.train_drives
     if extra is not None:

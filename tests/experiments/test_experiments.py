@@ -114,6 +114,29 @@ def test_real_scans_fold_by_place_on_the_shared_data():
         D.real_scans(root, by="frame")
 
 
+@pytest.mark.realdata
+def test_the_locked_drive_is_left_out_with_its_place(monkeypatch):
+    """Issue 23, item 6: no run sees the locked drive unless asked to report on it; a locked drive
+    takes the drives of its place with it (0017 and 0018 see one place)."""
+    root = D.data_root()
+    need(root / "object" / "training")
+    every = D.real_scans(root, raw_step=20, locked="in")
+    kept = D.real_scans(root, raw_step=20)
+    shut = {s.fold for s in every if s.drive in D.LOCKED_DRIVES}
+    if not shut:
+        pytest.skip(f"no scan of {D.LOCKED_DRIVES} in {root}")
+    assert [(s.source, s.frame) for s in kept] == [(s.source, s.frame) for s in every if s.fold not in shut]
+    assert not {s.drive for s in kept} & D.locked_drives(root)
+    with pytest.raises(ValueError, match="locked"):
+        D.real_scans(root, locked="maybe")
+    drives = {s.drive for s in every}
+    if {"2011_09_26_drive_0017", "2011_09_26_drive_0018"} <= drives:
+        monkeypatch.setattr(D, "LOCKED_DRIVES", ("2011_09_26_drive_0017",))
+        assert "2011_09_26_drive_0018" in D.locked_drives(root)
+        assert not {s.drive for s in D.real_scans(root, raw_step=20)} & {"2011_09_26_drive_0017",
+                                                                          "2011_09_26_drive_0018"}
+
+
 # --- prepared scans, records, figures ---------------------------------------------------------
 
 @pytest.fixture(scope="module")
