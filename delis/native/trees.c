@@ -8,6 +8,14 @@
  * right int64 (node indices into the table), is_leaf uint8, value float64; roots (t,) int64 the
  * root node of each tree, tree_class (t,) int64 the output column it adds to; out (k, c) float64
  * (holding the baseline) gets every tree's leaf value added. */
+typedef struct {
+    double thr;
+    int32_t feat, left, right;
+    uint16_t flags; /* 1: leaf, 2: NaN goes left */
+} tnode_t;
+
+#define ROWS 8
+
 PyObject *py_tree_raw(PyObject *self, PyObject *args) {
     PyObject *o[11];
     Py_buffer *b[11];
@@ -37,6 +45,10 @@ PyObject *py_tree_raw(PyObject *self, PyObject *args) {
             goto fail;
         }
         Py_ssize_t k = b[0]->shape[0], nf = b[0]->shape[1], nc = b[10]->shape[1];
+        if (nn >= ((Py_ssize_t)1 << 31)) {
+            PyErr_SetString(PyExc_ValueError, "tree_raw: more than 2^31 nodes");
+            goto fail;
+        }
         for (Py_ssize_t t = 0; t < nt; t++)
             if (roots[t] < 0 || roots[t] >= nn || tcls[t] < 0 || tcls[t] >= nc) {
                 PyErr_SetString(PyExc_ValueError, "tree_raw: a root or class is out of range");
@@ -48,21 +60,49 @@ PyObject *py_tree_raw(PyObject *self, PyObject *args) {
                 PyErr_SetString(PyExc_ValueError, "tree_raw: a node's feature or children are out of range");
                 goto fail;
             }
+        /* One node in one place (24 bytes, where seven arrays cost seven loads a step): a leaf's
+         * children are itself, so a row that reached its leaf stays there. */
+        tnode_t *nodes = (tnode_t *)malloc(sizeof(tnode_t) * (size_t)(nn > 0 ? nn : 1));
+        if (!nodes) { PyErr_NoMemory(); goto fail; }
         Py_BEGIN_ALLOW_THREADS
-        /* tree by tree: one tree's nodes stay in the cache while every row walks it */
+        for (Py_ssize_t j = 0; j < nn; j++) {
+            tnode_t *d = nodes + j;
+            d->thr = thr[j];
+            d->feat = leaf[j] ? 0 : (int32_t)feat[j];
+            d->left = leaf[j] ? (int32_t)j : (int32_t)left[j];
+            d->right = leaf[j] ? (int32_t)j : (int32_t)right[j];
+            d->flags = (uint16_t)((leaf[j] ? 1 : 0) | (mleft[j] ? 2 : 0));
+        }
+        /* Tree by tree (one tree's nodes stay in the cache while every row walks it), ROWS rows at a
+         * time: their walks are independent, so their loads overlap instead of waiting on each other.
+         * Every row still adds the trees' leaf values in tree order: the same sums to the bit. */
         for (Py_ssize_t t = 0; t < nt; t++) {
-            int64_t root = roots[t], c = tcls[t];
-            for (Py_ssize_t r = 0; r < k; r++) {
-                const double *x = X + r * nf;
-                int64_t j = root;
-                while (!leaf[j]) {
-                    double v = x[feat[j]];
-                    j = (v != v) ? (mleft[j] ? left[j] : right[j]) : (v <= thr[j] ? left[j] : right[j]);
+            int32_t root = (int32_t)roots[t];
+            int64_t c = tcls[t];
+            for (Py_ssize_t r0 = 0; r0 < k; r0 += ROWS) {
+                int nr = k - r0 < ROWS ? (int)(k - r0) : ROWS;
+                int32_t j[ROWS];
+                const double *x[ROWS];
+                for (int q = 0; q < ROWS; q++) {
+                    j[q] = root;
+                    x[q] = X + (r0 + (q < nr ? q : 0)) * nf;
                 }
-                out[r * nc + c] += val[j];
+                for (;;) {
+                    int walking = 0;
+                    for (int q = 0; q < ROWS; q++) {
+                        const tnode_t *d = nodes + j[q];
+                        double v = x[q][d->feat];
+                        int go_left = (v != v) ? (d->flags >> 1) & 1 : v <= d->thr;
+                        walking |= !(d->flags & 1);
+                        j[q] = go_left ? d->left : d->right;
+                    }
+                    if (!walking) break;
+                }
+                for (int q = 0; q < nr; q++) out[(r0 + q) * nc + c] += val[j[q]];
             }
         }
         Py_END_ALLOW_THREADS
+        free(nodes);
     }
     release_args(&A);
     Py_RETURN_NONE;

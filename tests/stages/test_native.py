@@ -213,6 +213,27 @@ def test_tree_raw_is_the_numpy_walk_to_the_bit():
     X = rng.normal(size=(200, len(SHAPE_FEATURES))) * 3
     X[rng.random(X.shape) < 0.1] = np.nan  # missing values go the way the trees learnt
     assert np.array_equal(m.raw(X), ref.tree_raw(X, m.arrays))
+    # the kernel walks eight rows at a time: row counts around a block, and none
+    for n in (0, 1, 7, 8, 9, 17):
+        assert np.array_equal(m.raw(X[:n]), ref.tree_raw(X[:n], m.arrays)), n
+
+
+def test_tree_raw_with_a_stump_and_a_lopsided_tree():
+    """A tree that is a single leaf, and one whose rows stop at different depths in one block."""
+    a = {"baseline": np.array([0.5, -0.25]),
+         # tree 0: a leaf; tree 1: x0 <= 0 -> leaf, else x1 <= 1 (NaN right) -> two leaves deeper
+         "feature": np.array([0, 0, 0, 1, 0, 0], np.int64), "threshold": np.array([0, 0.0, 0, 1.0, 0, 0]),
+         "left": np.array([0, 2, 0, 4, 0, 0], np.int64), "right": np.array([0, 3, 0, 5, 0, 0], np.int64),
+         "missing_left": np.array([0, 1, 0, 0, 0, 0], np.uint8), "is_leaf": np.array([1, 0, 1, 0, 1, 1], np.uint8),
+         "value": np.array([0.125, 0, -1.0, 0, 2.0, 3.0]), "roots": np.array([0, 1], np.int64),
+         "tree_class": np.array([1, 0], np.int64)}
+    X = np.array([[-1.0, 0], [1, 0], [1, 2], [np.nan, 5], [1, np.nan], [0, 0], [2, 1], [3, 1.5], [-2, 9], [5, 0]])
+    out = np.repeat(a["baseline"][None], len(X), 0)
+    _native.tree_raw(X, *(a[k] for k in ("feature", "threshold", "left", "right", "missing_left", "is_leaf", "value",
+                                         "roots", "tree_class")), out)
+    assert np.array_equal(out, ref.tree_raw(X, a))
+    assert out[:, 1].tolist() == [-0.125] * len(X)
+    assert out[:, 0].tolist() == [-0.5, 2.5, 3.5, -0.5, 3.5, -0.5, 2.5, 3.5, -0.5, 2.5]
 
 
 def test_lexsort_groups_is_numpys_lexsort():
