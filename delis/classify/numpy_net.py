@@ -30,6 +30,26 @@ _GROUPS = ("mlp1", "mlp2", "head", "in_tnet.mlp", "in_tnet.fc", "feat_tnet.mlp",
 _CONTROLLER = None
 
 
+def _bias_relu(x: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.maximum(x + b, 0)`` in place on a fresh product ``x`` (m, w) float32, in one pass
+    (``delis._native.bias_relu``: numpy's float32 sum and maximum, to the bit; numpy makes two
+    new arrays)."""
+    from .._native import bias_relu
+
+    bias_relu(x, b)
+    return x
+
+
+def _max_pool(x: np.ndarray, groups: int) -> np.ndarray:
+    """``x.reshape(groups, -1, w).max(1)`` of a product x (groups * n, w) float32
+    (``delis._native.max_pool``: numpy reduces over the middle axis one element at a time)."""
+    from .._native import max_pool
+
+    out = np.empty((groups, x.shape[1]), np.float32)
+    max_pool(x, groups, out)
+    return out
+
+
 def _one_blas_thread():
     """A context in which BLAS runs on one thread (threadpoolctl; its search for the loaded
     libraries is done once, not per call)."""
@@ -144,11 +164,11 @@ class NumpyPointNet:
     def _tnet(self, name: str, h: np.ndarray, B: int, N: int) -> np.ndarray:
         mlp = self.layers[f"{name}.mlp"]
         for w, b in mlp[:-1]:
-            h = np.maximum(h @ w + b, 0)
+            h = _bias_relu(h @ w, b)
         w, b = mlp[-1]
-        g = np.maximum((h @ w).reshape(B, N, -1).max(1) + b, 0)
+        g = _bias_relu(_max_pool(h @ w, B), b)
         for w, b in self.layers[f"{name}.fc"]:
-            g = np.maximum(g @ w + b, 0)
+            g = _bias_relu(g @ w, b)
         k = int(round(np.sqrt(self.a[f"{name}.out_b"].shape[0])))
         return (g @ self.a[f"{name}.out_w"] + self.a[f"{name}.out_b"]).reshape(B, k, k)
 
@@ -158,21 +178,21 @@ class NumpyPointNet:
         (w1, b1), *rest1 = self.layers["mlp1"]
         if "in_tnet.out_w" in self.a:
             A = self._tnet("in_tnet", x2, B, N)
-            f = np.maximum(np.matmul(x, A @ w1) + b1, 0).reshape(B * N, -1)
+            f = _bias_relu(np.matmul(x, A @ w1).reshape(B * N, -1), b1)
         else:
-            f = np.maximum(x2 @ w1 + b1, 0)
+            f = _bias_relu(x2 @ w1, b1)
         for w, b in rest1:
-            f = np.maximum(f @ w + b, 0)
+            f = _bias_relu(f @ w, b)
         (w1, b1), *rest2 = self.layers["mlp2"]
         if "feat_tnet.out_w" in self.a:
             A = self._tnet("feat_tnet", f, B, N)
-            h = np.maximum(np.matmul(f.reshape(B, N, -1), A @ w1) + b1, 0).reshape(B * N, -1)
+            h = _bias_relu(np.matmul(f.reshape(B, N, -1), A @ w1).reshape(B * N, -1), b1)
         else:
-            h = np.maximum(f @ w1 + b1, 0)
+            h = _bias_relu(f @ w1, b1)
         for w, b in rest2[:-1]:
-            h = np.maximum(h @ w + b, 0)
+            h = _bias_relu(h @ w, b)
         w, b = rest2[-1]
-        g = np.maximum((h @ w).reshape(B, N, -1).max(1) + b, 0)
+        g = _bias_relu(_max_pool(h @ w, B), b)
         parts = [g]
         if "extent_scale" in self.a:
             if e is None:

@@ -1,5 +1,5 @@
 /* The delis._native extension: its method table (the kernels are in segment.c, ground.c,
- * boxes.c, trees.c, groups.c, context.c and angles.c; the glue in glue.c). */
+ * boxes.c, trees.c, groups.c, context.c, angles.c and net.c; the glue in glue.c). */
 #include "glue.h"
 
 #if defined(__GLIBC__)
@@ -46,6 +46,8 @@ static PyMethodDef methods[] = {
     {"context_rings", py_context_rings, METH_VARARGS, "Rings and their occlusion of the scan context (delis/context.py)."},
     {"azimuth_bins", py_azimuth_bins, METH_VARARGS, "Azimuth bins of points, edge cases flagged (see delis/angles.py)."},
     {"elevation_rows", py_elevation_rows, METH_VARARGS, "Elevation rows of points, edge cases flagged (see delis/angles.py)."},
+    {"bias_relu", py_bias_relu, METH_VARARGS, "x = np.maximum(x + b, 0) in place (see delis/classify/numpy_net.py)."},
+    {"max_pool", py_max_pool, METH_VARARGS, "The max over each group of rows (see delis/classify/numpy_net.py)."},
     {NULL, NULL, 0, NULL},
 };
 

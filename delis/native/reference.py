@@ -25,6 +25,8 @@ kernel                 reference                   used by
 ``context_rings``      :func:`context_rings`       delis/context.py
 ``azimuth_bins``       :func:`azimuth_bins`        delis/ground.py, delis/context.py (via delis/angles.py)
 ``elevation_rows``     :func:`elevation_rows`      delis/context.py (via delis/angles.py)
+``bias_relu``          :func:`bias_relu`           delis/classify/numpy_net.py
+``max_pool``           :func:`max_pool`            delis/classify/numpy_net.py
 =====================  ==========================  =============================================
 """
 
@@ -387,3 +389,15 @@ def elevation_rows(z, rb, low_deg: float, step_deg: float, h: int) -> np.ndarray
     from ..angles import elevation_rows_numpy
 
     return elevation_rows_numpy(z, rb, low_deg, step_deg, h)
+
+
+# --- the numpy PointNet's element-wise steps ---------------------------------------------------
+
+def bias_relu(x: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(m, w) float32 -> ``np.maximum(x + b, 0)`` (``bias_relu``, which writes it into x)."""
+    return np.maximum(x + b, 0)
+
+
+def max_pool(x: np.ndarray, groups: int) -> np.ndarray:
+    """(groups * n, w) float32 -> (groups, w): the max over each group's n rows (``max_pool``)."""
+    return x.reshape(groups, -1, x.shape[1]).max(1)

@@ -7,7 +7,7 @@ import pytest
 from delis import _native
 from delis.native import reference as ref
 
-from conftest import scattered_splinters, synthetic_scan
+from conftest import SAMPLE, scattered_splinters, synthetic_scan
 
 
 def same_partition(a, b):
@@ -495,3 +495,54 @@ def test_kept_heap_stops_faulting_pages_in_for_each_array():
         pytest.skip(f"this system faults in few pages per array even with glibc's bounds ({before} for 160 arrays "
                     "of 4 MB): nothing to compare")
     assert after < before / 10, (before, after)
+
+
+def test_bias_relu_and_max_pool_are_numpys_to_the_bit():
+    rng = np.random.default_rng(0)
+    for m, w in ((4096, 8), (128, 64), (3, 1), (0, 5), (7, 33)):
+        x = (rng.normal(size=(m, w)) * 3).astype(np.float32)
+        b = rng.normal(size=w).astype(np.float32)
+        if m:
+            x[0, 0], x[-1, -1] = np.nan, -0.0
+            b[0] = -x[min(1, m - 1), 0]  # a sum of exactly zero
+        y = x.copy()
+        _native.bias_relu(y, b)
+        r = ref.bias_relu(x, b)
+        assert np.array_equal(y.view(np.uint32), r.view(np.uint32)), (m, w)  # NaN and the sign of zero too
+    for g, n, w in ((32, 128, 64), (1, 1, 4), (5, 3, 7), (2, 128, 128)):
+        x = rng.normal(size=(g * n, w)).astype(np.float32)
+        x[0, 1] = np.nan
+        out = np.empty((g, w), np.float32)
+        _native.max_pool(x, g, out)
+        r = ref.max_pool(x, g)
+        assert np.array_equal(out, r, equal_nan=True) and np.isnan(out[0, 1]), (g, n, w)
+    with pytest.raises(ValueError, match="bias_relu"):
+        _native.bias_relu(np.zeros((4, 3), np.float32), np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match="max_pool"):
+        _native.max_pool(np.zeros((7, 3), np.float32), 2, np.zeros((2, 3), np.float32))
+    with pytest.raises(ValueError, match="max_pool"):
+        _native.max_pool(np.zeros((8, 3), np.float32), 2, np.zeros((2, 4), np.float32))
+    with pytest.raises(TypeError, match="float32"):
+        _native.bias_relu(np.zeros((4, 3)), np.zeros(3, np.float32))
+
+
+def test_the_numpy_pointnet_with_its_kernels_is_the_numpy_formulas_to_the_bit(monkeypatch):
+    """The bundled export's logits, with the compiled steps and with numpy's own, on real
+    clusters: the same bits (the products are numpy's in both)."""
+    from delis.classify import numpy_net
+    from delis.classify.checkpoint import BUNDLED_MODEL
+    from delis.classify.inputs import inputs_from_raw
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig, segment_scan
+
+    net = numpy_net.NumpyPointNet.load(BUNDLED_MODEL.with_suffix(".npz"))
+    if net is None:
+        pytest.skip("no numpy export of the bundled model")
+    segs = segment_scan(open_input(str(SAMPLE))[0], PipelineConfig())
+    x, e = inputs_from_raw(np.asarray(segs.raw_points, np.float32))
+    c = np.asarray(segs.context, np.float32)[:, :net.n_context]
+    fast = net(x, e, c)
+    monkeypatch.setattr(numpy_net, "_bias_relu", ref.bias_relu)
+    monkeypatch.setattr(numpy_net, "_max_pool", ref.max_pool)
+    slow = net(x, e, c)
+    assert len(fast) > 10 and np.array_equal(fast.view(np.uint32), slow.view(np.uint32))

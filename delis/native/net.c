@@ -1,0 +1,82 @@
+/* The numpy PointNet's element-wise steps (delis/classify/numpy_net.py), for delis._native: the
+ * bias and ReLU after a layer's matrix product, and the max-pool over a cluster's points. The
+ * products stay numpy's (OpenBLAS); these two passes were half the network's time, numpy making
+ * a new array per step and reducing over the middle axis one element at a time. */
+#include "glue.h"
+
+/* numpy's np.maximum(a, b) for float32: a where a >= b or a is NaN, else b (so NaN spreads, and
+ * np.maximum(-0.0, 0.0) is -0.0). */
+static inline float np_maximum(float a, float b) { return (a >= b || a != a) ? a : b; }
+
+/* bias_relu(x, b): x (m, w) float32, C order, in place: x = np.maximum(x + b, 0), b (w,) float32:
+ * the same float32 sum and the same maximum as numpy's, element by element. */
+PyObject *py_bias_relu(PyObject *self, PyObject *args) {
+    PyObject *o_x, *o_b;
+    Py_buffer *bx, *bb;
+    args_t A = {"bias_relu", 0};
+    if (!PyArg_ParseTuple(args, "OO", &o_x, &o_b)) return NULL;
+    if (!(bx = arg(&A, o_x, F32, 1, "x")) || !(bb = arg(&A, o_b, F32, 0, "b"))) goto fail;
+    {
+        Py_ssize_t w = bb->len / 4;
+        if (bx->ndim != 2 || bx->shape[1] != w) {
+            PyErr_SetString(PyExc_ValueError, "bias_relu: x must be (m, w) with b (w,)");
+            goto fail;
+        }
+        float *x = (float *)bx->buf;
+        const float *b = (const float *)bb->buf;
+        Py_ssize_t m = bx->shape[0];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t r = 0; r < m; r++) {
+            float *row = x + r * w;
+            for (Py_ssize_t j = 0; j < w; j++) row[j] = np_maximum(row[j] + b[j], 0.0f);
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* max_pool(x, groups, out): x (groups * n, w) float32, C order; out (groups, w) float32:
+ * out[g] = x[g * n : (g + 1) * n].max(0), NaN spreading as in numpy's max. The maximum of floats is
+ * exact, so the order of the rows does not matter (but for which zero a column of -0.0 and 0.0
+ * keeps: a bias is added next, which makes them one). */
+PyObject *py_max_pool(PyObject *self, PyObject *args) {
+    PyObject *o_x, *o_out;
+    Py_ssize_t groups;
+    Py_buffer *bx, *bo;
+    args_t A = {"max_pool", 0};
+    if (!PyArg_ParseTuple(args, "OnO", &o_x, &groups, &o_out)) return NULL;
+    if (!(bx = arg(&A, o_x, F32, 0, "x")) || !(bo = arg(&A, o_out, F32, 1, "out"))) goto fail;
+    {
+        if (bx->ndim != 2 || bo->ndim != 2 || bo->shape[0] != groups || bx->shape[1] != bo->shape[1] || groups <= 0 ||
+            bx->shape[0] % groups != 0 || bx->shape[0] == 0) {
+            PyErr_SetString(PyExc_ValueError, "max_pool: x must be (groups * n, w), n >= 1, and out (groups, w)");
+            goto fail;
+        }
+        Py_ssize_t w = bo->shape[1], n = bx->shape[0] / groups;
+        const float *x = (const float *)bx->buf;
+        float *out = (float *)bo->buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t g = 0; g < groups; g++) {
+            const float *blk = x + g * n * w;
+            float *o = out + g * w;
+            for (Py_ssize_t j = 0; j < w; j++) o[j] = blk[j];
+            for (Py_ssize_t i = 1; i < n; i++) {
+                const float *row = blk + i * w;
+                for (Py_ssize_t j = 0; j < w; j++) {
+                    float v = row[j];
+                    o[j] = (v > o[j] || v != v) ? v : o[j];
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}
