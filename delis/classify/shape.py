@@ -52,9 +52,14 @@ def shape_features(boxes: np.ndarray, n_points: np.ndarray, context: np.ndarray 
         c = np.asarray(context, np.float64).reshape(K, -1)
         have = c[:, 0] > 0
         ctx[have] = c[have, 1:6]
-    r = np.asarray(raw_points, np.float64).reshape(K, -1, 3)
-    d = r - r.mean(1, keepdims=True)
-    cov = np.einsum("kni,knj->kij", d, d) / r.shape[1]
+    r = np.ascontiguousarray(np.asarray(raw_points, np.float64).reshape(K, -1, 3))
+    # d = r - r.mean(1, keepdims=True) and cov = np.einsum("kni,knj->kij", d, d) / P, the sums in
+    # numpy's order (delis.native.reference.shape_moments), in one compiled pass
+    from .._native import shape_moments
+
+    d, cov = np.empty_like(r), np.empty((K, 3, 3))
+    shape_moments(r, d, cov)
+    cov /= r.shape[1]
     ev = np.sort(np.linalg.eigvalsh(cov), 1)[:, ::-1] + 1e-9
     zr = r[:, :, 2] - r[:, :, 2].min(1, keepdims=True)
     q = np.sort(zr, 1)

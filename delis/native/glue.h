@@ -9,7 +9,7 @@
  * boxes.c (the min-area box fit, the L-shape criterion), trees.c (the shape model's trees),
  * groups.c (the sort by group of the resampling), context.c (the clusters' scan context),
  * angles.c (the azimuth and elevation bins of the ground and the context), net.c (the numpy
- * PointNet's bias, ReLU and max-pool);
+ * PointNet's bias, ReLU and max-pool, the shape features' moments);
  * module.c holds the method table. Their numpy
  * references are delis/native/reference.py. */
 #ifndef DELIS_NATIVE_GLUE_H
@@ -103,5 +103,6 @@ PyObject *py_azimuth_bins(PyObject *self, PyObject *args);       /* angles.c */
 PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
 PyObject *py_bias_relu(PyObject *self, PyObject *args);          /* net.c */
 PyObject *py_max_pool(PyObject *self, PyObject *args);           /* net.c */
+PyObject *py_shape_moments(PyObject *self, PyObject *args);      /* net.c */
 
 #endif

@@ -48,6 +48,8 @@ static PyMethodDef methods[] = {
     {"elevation_rows", py_elevation_rows, METH_VARARGS, "Elevation rows of points, edge cases flagged (see delis/angles.py)."},
     {"bias_relu", py_bias_relu, METH_VARARGS, "x = np.maximum(x + b, 0) in place (see delis/classify/numpy_net.py)."},
     {"max_pool", py_max_pool, METH_VARARGS, "The max over each group of rows (see delis/classify/numpy_net.py)."},
+    {"shape_moments", py_shape_moments, METH_VARARGS,
+     "Centred points and their moment sums per cluster (see delis/classify/shape.py)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -80,3 +80,56 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* shape_moments(r, d, cov): r (k, p, 3) float64, C order: each cluster's resampled points; d (k,
+ * p, 3) float64 out: r minus its cluster's mean (numpy's r.mean(1): the sum over the points in
+ * their order, then / p); cov (k, 3, 3) float64 out: the sums over the points, in their order, of
+ * d_i * d_j (np.einsum("kni,knj->kij", d, d), which sums a strided axis one term at a time), not
+ * yet divided by p. delis/classify/shape.py's features. */
+PyObject *py_shape_moments(PyObject *self, PyObject *args) {
+    PyObject *o_r, *o_d, *o_c;
+    Py_buffer *br, *bd, *bc;
+    args_t A = {"shape_moments", 0};
+    if (!PyArg_ParseTuple(args, "OOO", &o_r, &o_d, &o_c)) return NULL;
+    if (!(br = arg(&A, o_r, F64, 0, "r")) || !(bd = arg(&A, o_d, F64, 1, "d")) || !(bc = arg(&A, o_c, F64, 1, "cov")))
+        goto fail;
+    {
+        if (br->ndim != 3 || br->shape[2] != 3 || br->shape[1] < 1 || bd->len != br->len ||
+            bc->len != br->shape[0] * 9 * 8) {
+            PyErr_SetString(PyExc_ValueError, "shape_moments: r must be (k, p >= 1, 3), d as r, cov (k, 3, 3)");
+            goto fail;
+        }
+        Py_ssize_t k = br->shape[0], p = br->shape[1];
+        const double *r = (const double *)br->buf;
+        double *d = (double *)bd->buf, *cov = (double *)bc->buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t c = 0; c < k; c++) {
+            const double *rc = r + c * p * 3;
+            double *dc = d + c * p * 3, *cc = cov + c * 9;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+            for (Py_ssize_t i = 0; i < p; i++) {
+                s0 += rc[3 * i];
+                s1 += rc[3 * i + 1];
+                s2 += rc[3 * i + 2];
+            }
+            double m0 = s0 / (double)p, m1 = s1 / (double)p, m2 = s2 / (double)p;
+            double a[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+            for (Py_ssize_t i = 0; i < p; i++) {
+                double x = rc[3 * i] - m0, y = rc[3 * i + 1] - m1, z = rc[3 * i + 2] - m2;
+                dc[3 * i] = x;
+                dc[3 * i + 1] = y;
+                dc[3 * i + 2] = z;
+                a[0] += x * x; a[1] += x * y; a[2] += x * z;
+                a[3] += y * x; a[4] += y * y; a[5] += y * z;
+                a[6] += z * x; a[7] += z * y; a[8] += z * z;
+            }
+            for (int q = 0; q < 9; q++) cc[q] = a[q];
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -27,6 +27,7 @@ kernel                 reference                   used by
 ``elevation_rows``     :func:`elevation_rows`      delis/context.py (via delis/angles.py)
 ``bias_relu``          :func:`bias_relu`           delis/classify/numpy_net.py
 ``max_pool``           :func:`max_pool`            delis/classify/numpy_net.py
+``shape_moments``      :func:`shape_moments`       delis/classify/shape.py
 =====================  ==========================  =============================================
 """
 
@@ -401,3 +402,17 @@ def bias_relu(x: np.ndarray, b: np.ndarray) -> np.ndarray:
 def max_pool(x: np.ndarray, groups: int) -> np.ndarray:
     """(groups * n, w) float32 -> (groups, w): the max over each group's n rows (``max_pool``)."""
     return x.reshape(groups, -1, x.shape[1]).max(1)
+
+
+def shape_moments(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, p, 3) float64 -> (d, cov): the points minus their cluster's mean, and the sums of
+    d_i * d_j over the points, one term at a time in the points' order (``shape_moments``; what
+    numpy's r.mean(1) and np.einsum("kni,knj->kij", d, d) do)."""
+    s = np.zeros((len(r), 1, 3))
+    for i in range(r.shape[1]):
+        s += r[:, i:i + 1]
+    d = r - s / r.shape[1]
+    cov = np.zeros((len(r), 3, 3))
+    for i in range(r.shape[1]):
+        cov += d[:, i, :, None] * d[:, i, None, :]
+    return d, cov

@@ -546,3 +546,17 @@ def test_the_numpy_pointnet_with_its_kernels_is_the_numpy_formulas_to_the_bit(mo
     monkeypatch.setattr(numpy_net, "_max_pool", ref.max_pool)
     slow = net(x, e, c)
     assert len(fast) > 10 and np.array_equal(fast.view(np.uint32), slow.view(np.uint32))
+
+
+def test_shape_moments_are_the_sums_in_numpys_order():
+    rng = np.random.default_rng(1)
+    for k, p in ((127, 128), (1, 1), (5, 7), (0, 128)):
+        r = rng.normal(size=(k, p, 3)) * 5 + rng.normal(size=(k, 1, 3)) * 20
+        d, cov = np.empty_like(r), np.empty((k, 3, 3))
+        _native.shape_moments(r, d, cov)
+        rd, rc = ref.shape_moments(r)
+        assert np.array_equal(d, rd) and np.array_equal(cov, rc), (k, p)
+        # which is what numpy's own mean and einsum give
+        assert np.array_equal(d, r - r.mean(1, keepdims=True)) and np.array_equal(cov, np.einsum("kni,knj->kij", d, d))
+    with pytest.raises(ValueError, match="shape_moments"):
+        _native.shape_moments(np.zeros((2, 4, 2)), np.zeros((2, 4, 2)), np.zeros((2, 3, 3)))
