@@ -35,9 +35,12 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
     valid = labels >= 0
     counts = np.bincount(labels[valid], minlength=k)
     keep = counts >= max(cfg.min_points, 1)
-    new_id = np.full(max(k, 1), -1, dtype=np.int32)
-    new_id[keep] = np.arange(int(keep.sum()), dtype=np.int32)
-    labels = np.where(valid, new_id[np.maximum(labels, 0)], -1).astype(np.int32)
+    if keep.all() and (not len(labels) or labels.min() >= -1):
+        labels = labels.copy()  # the segmenter's filter kept none too small: nothing to renumber
+    else:
+        new_id = np.full(max(k, 1), -1, dtype=np.int32)
+        new_id[keep] = np.arange(int(keep.sum()), dtype=np.int32)
+        labels = np.where(valid, new_id[np.maximum(labels, 0)], -1).astype(np.int32)
     K = int(keep.sum())
     counts = counts[keep]
     idx = np.flatnonzero(labels >= 0)
@@ -77,7 +80,8 @@ def _resample_all(lv: np.ndarray, counts: np.ndarray, cfg: SampleConfig, rng: np
 
     seed = int(rng.integers(0, 2 ** 63))
     order = np.empty(len(lv), dtype=np.int64)
-    lexsort_groups(np.ascontiguousarray(lv, dtype=np.int64), cluster_keys(lv, counts, seed), K, order)
+    # (only each cluster's first P in key order are read: the kernel sorts no more of it)
+    lexsort_groups(np.ascontiguousarray(lv, dtype=np.int64), cluster_keys(lv, counts, seed), K, order, P)
     first = np.r_[0, np.cumsum(counts)[:-1]]
     j = np.arange(P)[None, :]
     n = counts[:, None]

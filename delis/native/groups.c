@@ -3,6 +3,8 @@
  * (delis/segment/__init__.py). */
 #include "glue.h"
 
+#include <stddef.h>
+
 typedef struct { double r; int64_t i; } rkey_t;
 
 static inline int less_key(const rkey_t *p, const rkey_t *q) {
@@ -10,16 +12,41 @@ static inline int less_key(const rkey_t *p, const rkey_t *q) {
 }
 DEFINE_SORT(sort_keys, rkey_t, less_key)
 
-/* lexsort_groups(groups, keys, k, order)
+/* Quickselect: a[0..m) become the m smallest of a[0..n) (0 < m < n), in no order; the order is
+ * total (keys end in the index), so which they are does not depend on how they are found. Hoare's
+ * partition around the middle item; after 2 log2(n) + 8 rounds (never, with random keys) the rest
+ * is sorted whole. */
+static void select_head(rkey_t *a, rkey_t *tmp, size_t n, size_t m) {
+    ptrdiff_t lo = 0, hi = (ptrdiff_t)n - 1, t = (ptrdiff_t)m - 1; /* a[t] is to be the m-th smallest */
+    int rounds = 8;
+    for (size_t v = n; v > 1; v >>= 1) rounds += 2;
+    while (hi - lo > 16) {
+        if (rounds-- == 0) { sort_keys(a + lo, tmp, (size_t)(hi - lo + 1)); return; }
+        rkey_t pivot = a[lo + (hi - lo) / 2];
+        ptrdiff_t i = lo - 1, j = hi + 1;
+        for (;;) {
+            do i++; while (less_key(&a[i], &pivot));
+            do j--; while (less_key(&pivot, &a[j]));
+            if (i >= j) break;
+            rkey_t x = a[i]; a[i] = a[j]; a[j] = x;
+        }
+        if (t <= j) hi = j; else lo = j + 1; /* a[lo..j] <= a[j+1..hi] */
+    }
+    sort_keys(a + lo, tmp, (size_t)(hi - lo + 1));
+}
+
+/* lexsort_groups(groups, keys, k, order[, head])
  * groups (n,) int64 in 0..k-1; keys (n,) float64 (no NaN); order (n,) int64 output: the indices
  * sorted by group, then key, then index: numpy's lexsort((keys, groups)), as a counting sort by
- * group and one small sort per group (delis/clusters.py's resampling). */
+ * group and one small sort per group (delis/clusters.py's resampling). With head > 0, only the
+ * first head of each group are sorted (the resampling reads no more): a group's others follow
+ * them in no order. */
 PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
     PyObject *o_g, *o_k, *o_o;
-    Py_ssize_t k;
+    Py_ssize_t k, head = 0;
     Py_buffer *bg, *bk, *bo;
     args_t A = {"lexsort_groups", 0};
-    if (!PyArg_ParseTuple(args, "OOnO", &o_g, &o_k, &k, &o_o)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOnO|n", &o_g, &o_k, &k, &o_o, &head)) return NULL;
     if (!(bg = arg(&A, o_g, I64, 0, "groups")) || !(bk = arg(&A, o_k, F64, 0, "keys")) ||
         !(bo = arg(&A, o_o, I64, 1, "order")))
         goto fail;
@@ -28,8 +55,8 @@ PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
         const double *key = (const double *)bk->buf;
         int64_t *order = (int64_t *)bo->buf;
         Py_ssize_t n = bg->len / 8;
-        if (k < 0 || bk->len != n * 8 || bo->len != n * 8) {
-            PyErr_SetString(PyExc_ValueError, "lexsort_groups: array sizes do not agree");
+        if (k < 0 || head < 0 || bk->len != n * 8 || bo->len != n * 8) {
+            PyErr_SetString(PyExc_ValueError, "lexsort_groups: array sizes do not agree (or a negative head)");
             goto fail;
         }
         for (Py_ssize_t i = 0; i < n; i++)
@@ -52,7 +79,14 @@ PyObject *py_lexsort_groups(PyObject *self, PyObject *args) {
             rkey_t *e = t + slot[i];
             e->r = key[i]; e->i = i;
         }
-        for (Py_ssize_t c = 0; c < k; c++) sort_keys(t + start[c], tmp, (size_t)(start[c + 1] - start[c]));
+        for (Py_ssize_t c = 0; c < k; c++) {
+            size_t m = (size_t)(start[c + 1] - start[c]);
+            if (head > 0 && m > (size_t)head) {
+                select_head(t + start[c], tmp, m, (size_t)head);
+                m = (size_t)head;
+            }
+            sort_keys(t + start[c], tmp, m);
+        }
         for (Py_ssize_t i = 0; i < n; i++) order[i] = t[i].i;
         Py_END_ALLOW_THREADS
         free(start); free(slot); free(t); free(tmp);

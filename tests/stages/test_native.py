@@ -247,6 +247,28 @@ def test_lexsort_groups_is_numpys_lexsort():
         assert np.array_equal(out, ref.lexsort_groups(g, key))
 
 
+
+def test_lexsort_groups_with_a_head_sorts_each_groups_first_head():
+    """head > 0: each group's first head are numpy's lexsort's; its others follow in some order."""
+    rng = np.random.default_rng(1)
+    for n, k, head in ((5000, 40, 128), (30000, 10, 128), (7, 3, 2), (0, 1, 128), (129, 1, 128), (1000, 1, 1),
+                       (4000, 2, 17)):
+        g = rng.integers(0, k, n)
+        key = rng.random(n)
+        key[::7] = 0.25  # many ties: the index decides
+        if n > 2000:
+            key[:1000] = np.sort(key[:1000])  # a run already in order
+        out = np.empty(n, np.int64)
+        _native.lexsort_groups(g, key, k, out, head)
+        full = ref.lexsort_groups(g, key)
+        starts = np.r_[0, np.cumsum(np.bincount(g, minlength=k))]
+        for a, b in zip(starts[:-1], starts[1:]):
+            h = min(head, b - a)
+            assert np.array_equal(out[a:a + h], full[a:a + h]) and np.array_equal(np.sort(out[a:b]), np.sort(full[a:b]))
+    with pytest.raises(ValueError, match="head"):
+        _native.lexsort_groups(np.zeros(3, np.int64), np.zeros(3), 1, np.empty(3, np.int64), -1)
+
+
 def test_cluster_bounds_are_numpys_and_the_filter_renumbers_gaps():
     from delis.segment import SegmentConfig, filter_clusters
 
