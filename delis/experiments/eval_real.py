@@ -111,6 +111,9 @@ def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, 
         report, headline = main_run(rest, recipe, sources, command, say, out)
         if recipe.report_locked:
             report["locked"] = locked_run(data, rest, recipe, sources, report, say)
+            if headline is not None:  # the README shows it beside the held-out figures
+                headline["locked"] = {"folds": report["locked"]["folds"], "scans": report["locked"]["scans"]} | {
+                    k: report["locked"][k]["summary"] for k in ("fold", "bundled") if k in report["locked"]}
         name = "report.json"
     report["seconds"] = round(time.time() - t0, 1)
     text = json.dumps(report, indent=1, default=str)

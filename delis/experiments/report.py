@@ -175,6 +175,13 @@ def headline_table(folder: str | Path | None = None) -> str:
                 f"| the same | {link} |")
     rows.append(f"| Car BEV AP, moderate, R40 / R11 (boxes completed to the class's size) | "
                 f"{f1(s.get('car_bev_ap_r40'))} / {f1(s.get('car_bev_ap_r11'))} | the object frames | {link} |")
+    lk = s.get("locked")
+    if lk:
+        def once(r):
+            return f"{pct(r['named'], r['objects'])}, {f2(r.get('fa_camera_per_scan'))} false alarms a scan"
+        rows.append(f"| the locked drive, reported once: found and named, false alarms | bundled models "
+                    f"{once(lk['bundled'])}; the recipe's models trained on the other folds {once(lk['fold'])} | "
+                    f"{', '.join(lk['folds'])}, {lk['scans']} scan(s), left out of every choice | {link} |")
     notes = [f"Held out, leave one place out: `{ev['command']}` ({ev['date']})."]
     try:
         b = read_summary("bench_run", folder)

@@ -67,11 +67,11 @@ def prepare(pcfg, raw_step: int = 1, names=None, root=None):
             pts = scan.points
             if not np.isfinite(pts[:, :3]).all():
                 raise L.DelisError("non-finite points; the segmentation study expects clean scans", scan.path)
-            g = L.ground_mask(pts, pcfg.ground)
-            kept = ~g & L.crop_mask(pts, pcfg.crop, scan.calib, scan.path)
             stem = Path(scan.path).stem
             if group(stem) in shut:  # the locked drive: no setting is chosen on it
                 continue
+            g = L.ground_mask(pts, pcfg.ground)
+            kept = ~g & L.crop_mask(pts, pcfg.crop, scan.calib, scan.path)
             tids = tracks.get(int(stem), []) if tracks is not None else None
             scans.append(dict(source=name, drive=group(stem), frame=scan.frame,
                               xyz=np.ascontiguousarray(pts[:, :3], dtype=np.float64), ground=g, kept=kept,

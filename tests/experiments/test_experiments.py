@@ -257,6 +257,16 @@ def test_headline_goes_between_the_markers_or_fails(tmp_path):
     table = headline_table(tmp_path)
     assert "80% (8/10)" in table and "0.25" in table and "71.2 / -" in table and "150 ms (6.7 Hz)" in table
     assert "100% / 67% / 0%" in table and "100% at 0-20m, 60% at 20-40m" in table and "7 scans, 4 folds" in table
+    assert "locked" not in table  # a run without --report-locked
+    locked = {"folds": ["drive_x"], "scans": 1,
+              "bundled": {"objects": 9, "named": 7, "found": 9, "fa_camera_per_scan": 1.0},
+              "fold": {"objects": 9, "named": 6, "found": 9, "fa_camera_per_scan": 0.0}}
+    write_results("eval_real", "t", "b", "python scripts/eval/eval_real.py --report-locked", "d",
+                  {**json.loads((tmp_path / "eval_real.json").read_text())["summary"], "locked": locked},
+                  folder=tmp_path)
+    row = [r for r in headline_table(tmp_path).splitlines() if "the locked drive" in r]
+    assert len(row) == 1 and "78% (7/9), 1.00 false alarms" in row[0] and "67% (6/9), 0.00" in row[0]
+    assert "drive_x, 1 scan(s)" in row[0]
     readme = tmp_path / "README.md"
     readme.write_text("# delis\n\n<!-- headline:start -->\nstale\n<!-- headline:end -->\n\nmore\n")
     assert update_headline(readme, table)
