@@ -89,6 +89,7 @@ PyObject *py_union_find(PyObject *self, PyObject *args);         /* segment.c */
 PyObject *py_union_find_scaled(PyObject *self, PyObject *args);  /* segment.c */
 PyObject *py_absorb(PyObject *self, PyObject *args);             /* segment.c */
 PyObject *py_cell_sort(PyObject *self, PyObject *args);          /* segment.c */
+PyObject *py_adaptive_cells(PyObject *self, PyObject *args);     /* segment.c */
 PyObject *py_ground_sums(PyObject *self, PyObject *args);        /* ground.c */
 PyObject *py_ground_heights(PyObject *self, PyObject *args);     /* ground.c */
 PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args);   /* boxes.c */

@@ -33,6 +33,8 @@ static PyMethodDef methods[] = {
     {"absorb_fragments", py_absorb, METH_VARARGS,
      "Join clusters of few points to their nearest cluster (see delis/segment/adaptive.py)."},
     {"cell_sort", py_cell_sort, METH_VARARGS, "Grid cells of points, and the points sorted by cell (see adaptive.py)."},
+    {"adaptive_cells", py_adaptive_cells, METH_VARARGS,
+     "The adaptive graph's scaled points, reaches and cells, in cell order (see adaptive.py)."},
     {"ground_seed_sums", py_ground_sums, METH_VARARGS,
      "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},

@@ -13,6 +13,7 @@ kernel                 reference                   used by
 ``union_find_scaled``  :func:`adaptive_components` delis/segment/adaptive.py (grid backend)
 ``absorb_fragments``   :func:`absorb_fragments`    delis/segment/adaptive.py
 ``cell_sort``          :func:`cell_sort`           delis/segment/adaptive.py (grid backend)
+``adaptive_cells``     :func:`adaptive_cells`      delis/segment/adaptive.py (grid backend)
 ``ground_seed_sums``   :func:`ground_seed_sums`    delis/ground.py (and :func:`sector_ground`)
 ``ground_heights``     :func:`ground_heights`      delis/ground.py
 ``fit_boxes``          :func:`fit_boxes`           delis/geometry.py
@@ -416,3 +417,20 @@ def shape_moments(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for i in range(r.shape[1]):
         cov += d[:, i, :, None] * d[:, i, None, :]
     return d, cov
+
+
+def adaptive_cells(xyz: np.ndarray, radius: float, z_radius: float, reach_range: float, max_scale: float,
+                   inv_side: float, offset: float, dim: int) -> dict:
+    """What :func:`delis.segment.adaptive.adaptive_labels` hands its union-find (``adaptive_cells``):
+    the scaled points q and reaches s in cell order, and per cell its points' range, key, largest
+    reach and the bound on the reach of a point that can join it; with the sort (``keys``,
+    ``order``, ``lohi``) of :func:`cell_sort`."""
+    q = xyz[:, :3] * (1.0 / np.array([radius, radius, z_radius]))
+    rho = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1])
+    s = np.clip(rho * (1.0 / reach_range), 1.0, max_scale)
+    keys, order, lohi = cell_sort(q, inv_side, offset, dim)
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    far = np.maximum.reduceat(rho[order], starts) + max_scale * radius
+    return {"q": q[order], "s": s[order], "keys": keys, "order": order, "lohi": lohi, "starts": starts,
+            "ends": np.append(starts[1:], len(xyz)), "ukeys": keys[starts],
+            "cscale": np.maximum.reduceat(s[order], starts), "bound": np.clip(far / reach_range, 1.0, max_scale)}

@@ -464,13 +464,79 @@ fail:
  * (x, y, z lows, then highs; all -1 where a coordinate is NaN or its cell beyond int64, and the
  * rest is then not to be used). The sort is a stable radix sort on the keys relative to the
  * smallest cell, which order as the keys do. */
+/* The work of cell_sort on plain buffers (no Python calls: it may run without the GIL): fills
+ * keys, order and lohi; sets *too_far where a cell is beyond int64 (lohi is then all -1). -1 when
+ * out of memory, else 0. */
+static int cell_sort_core(const double *q, Py_ssize_t n, double inv_side, double offset, int64_t dim, int64_t *keys,
+                          int64_t *order, int64_t *lohi, int *too_far_out) {
+    size_t nn = (size_t)(n > 0 ? n : 1);
+    uint64_t *ck = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+    uint64_t *ck2 = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+    int64_t *idx2 = (int64_t *)malloc(sizeof(int64_t) * nn);
+    if (!ck || !ck2 || !idx2) { free(ck); free(ck2); free(idx2); return -1; }
+    int too_far = 0, no_memory = 0;
+    int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t c[3];
+        for (int d = 0; d < 3; d++) {
+            double v = q[3 * i + d] * inv_side + offset;
+            if (!(v >= 0.0 && v < 9.0e18)) { too_far = 1; v = 0.0; } /* NaN, or beyond int64 */
+            c[d] = (int64_t)v;
+            if (c[d] < lo[d]) lo[d] = c[d];
+            if (c[d] > hi[d]) hi[d] = c[d];
+        }
+        keys[i] = (c[0] * dim + c[1]) * dim + c[2];
+    }
+    for (int d = 0; d < 3; d++) { lohi[d] = n ? lo[d] : 0; lohi[3 + d] = n ? hi[d] : 0; }
+    uint64_t ny = n ? (uint64_t)(hi[1] - lo[1]) + 1 : 1, nz = n ? (uint64_t)(hi[2] - lo[2]) + 1 : 1, top = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t c[3];
+        for (int d = 0; d < 3; d++) c[d] = (int64_t)(too_far ? 0.0 : q[3 * i + d] * inv_side + offset);
+        ck[i] = ((uint64_t)(c[0] - lo[0]) * ny + (uint64_t)(c[1] - lo[1])) * nz + (uint64_t)(c[2] - lo[2]);
+        if (ck[i] > top) top = ck[i];
+        order[i] = i;
+    }
+    /* LSD radix sort: as few passes of at most 13 bits as the largest relative key needs */
+    enum { MAXBITS = 13 };
+    int bits = 0;
+    while (bits < 64 && (top >> bits) != 0) bits++;
+    int passes = (bits + MAXBITS - 1) / MAXBITS, width = passes ? (bits + passes - 1) / passes : 0;
+    size_t *cnt = (size_t *)calloc((size_t)1 << MAXBITS, sizeof(size_t));
+    uint64_t *src = ck, *dst = ck2, mask = ((uint64_t)1 << width) - 1;
+    int64_t *isrc = order, *idst = idx2;
+    for (int p = 0; cnt && p < passes; p++) {
+        int shift = p * width;
+        memset(cnt, 0, sizeof(size_t) << width);
+        for (Py_ssize_t i = 0; i < n; i++) cnt[(src[i] >> shift) & mask]++;
+        size_t s = 0;
+        for (uint64_t b = 0; b <= mask; b++) { size_t c = cnt[b]; cnt[b] = s; s += c; }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            size_t at = cnt[(src[i] >> shift) & mask]++;
+            dst[at] = src[i];
+            idst[at] = isrc[i];
+        }
+        uint64_t *t = src; src = dst; dst = t;
+        int64_t *it = isrc; isrc = idst; idst = it;
+    }
+    if (isrc != order) memcpy(order, isrc, sizeof(int64_t) * (size_t)n);
+    no_memory = passes > 0 && !cnt;
+    free(cnt);
+    /* the keys in sorted order (ck2 is free again) */
+    int64_t *sk = (int64_t *)ck2;
+    for (Py_ssize_t i = 0; i < n; i++) sk[i] = keys[order[i]];
+    memcpy(keys, sk, sizeof(int64_t) * (size_t)n);
+    free(ck); free(ck2); free(idx2);
+    if (too_far)
+        for (int d = 0; d < 6; d++) lohi[d] = -1;
+    *too_far_out = too_far;
+    return no_memory ? -1 : 0;
+}
+
 PyObject *py_cell_sort(PyObject *self, PyObject *args) {
     PyObject *o_q, *o_keys, *o_order, *o_lohi;
     double inv_side, offset;
     long long dim;
     args_t A = {"cell_sort", 0};
-    uint64_t *ck = NULL, *ck2 = NULL;
-    int64_t *idx2 = NULL;
     Py_buffer *bq, *bk, *bo, *bl;
     if (!PyArg_ParseTuple(args, "OddLOOO", &o_q, &inv_side, &offset, &dim, &o_keys, &o_order, &o_lohi)) return NULL;
     if (!(bq = arg(&A, o_q, F64, 0, "q")) || !(bk = arg(&A, o_keys, I64, 1, "keys")) ||
@@ -482,75 +548,114 @@ PyObject *py_cell_sort(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "cell_sort: array sizes do not agree");
             goto fail;
         }
-        const double *q = (const double *)bq->buf;
-        int64_t *keys = (int64_t *)bk->buf, *order = (int64_t *)bo->buf, *lohi = (int64_t *)bl->buf;
-        size_t nn = (size_t)(n > 0 ? n : 1);
-        ck = (uint64_t *)malloc(sizeof(uint64_t) * nn);
-        ck2 = (uint64_t *)malloc(sizeof(uint64_t) * nn);
-        idx2 = (int64_t *)malloc(sizeof(int64_t) * nn);
-        if (!ck || !ck2 || !idx2) { PyErr_NoMemory(); goto fail; }
-        int too_far = 0, no_memory = 0;
+        int too_far = 0, status;
         Py_BEGIN_ALLOW_THREADS
-        int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
-        for (Py_ssize_t i = 0; i < n; i++) {
-            int64_t c[3];
-            for (int d = 0; d < 3; d++) {
-                double v = q[3 * i + d] * inv_side + offset;
-                if (!(v >= 0.0 && v < 9.0e18)) { too_far = 1; v = 0.0; } /* NaN, or beyond int64 */
-                c[d] = (int64_t)v;
-                if (c[d] < lo[d]) lo[d] = c[d];
-                if (c[d] > hi[d]) hi[d] = c[d];
-            }
-            keys[i] = (c[0] * dim + c[1]) * dim + c[2];
-        }
-        for (int d = 0; d < 3; d++) { lohi[d] = n ? lo[d] : 0; lohi[3 + d] = n ? hi[d] : 0; }
-        uint64_t ny = n ? (uint64_t)(hi[1] - lo[1]) + 1 : 1, nz = n ? (uint64_t)(hi[2] - lo[2]) + 1 : 1, top = 0;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            int64_t c[3];
-            for (int d = 0; d < 3; d++) c[d] = (int64_t)(too_far ? 0.0 : q[3 * i + d] * inv_side + offset);
-            ck[i] = ((uint64_t)(c[0] - lo[0]) * ny + (uint64_t)(c[1] - lo[1])) * nz + (uint64_t)(c[2] - lo[2]);
-            if (ck[i] > top) top = ck[i];
-            order[i] = i;
-        }
-        /* LSD radix sort: as few passes of at most 13 bits as the largest relative key needs */
-        enum { MAXBITS = 13 };
-        int bits = 0;
-        while (bits < 64 && (top >> bits) != 0) bits++;
-        int passes = (bits + MAXBITS - 1) / MAXBITS, width = passes ? (bits + passes - 1) / passes : 0;
-        size_t *cnt = (size_t *)calloc((size_t)1 << MAXBITS, sizeof(size_t));
-        uint64_t *src = ck, *dst = ck2, mask = ((uint64_t)1 << width) - 1;
-        int64_t *isrc = order, *idst = idx2;
-        for (int p = 0; cnt && p < passes; p++) {
-            int shift = p * width;
-            memset(cnt, 0, sizeof(size_t) << width);
-            for (Py_ssize_t i = 0; i < n; i++) cnt[(src[i] >> shift) & mask]++;
-            size_t s = 0;
-            for (uint64_t b = 0; b <= mask; b++) { size_t c = cnt[b]; cnt[b] = s; s += c; }
-            for (Py_ssize_t i = 0; i < n; i++) {
-                size_t at = cnt[(src[i] >> shift) & mask]++;
-                dst[at] = src[i];
-                idst[at] = isrc[i];
-            }
-            uint64_t *t = src; src = dst; dst = t;
-            int64_t *it = isrc; isrc = idst; idst = it;
-        }
-        if (isrc != order) memcpy(order, isrc, sizeof(int64_t) * (size_t)n);
-        no_memory = passes > 0 && !cnt;
-        free(cnt);
-        /* the keys in sorted order (ck2 is free again) */
-        int64_t *sk = (int64_t *)ck2;
-        for (Py_ssize_t i = 0; i < n; i++) sk[i] = keys[order[i]];
-        memcpy(keys, sk, sizeof(int64_t) * (size_t)n);
+        status = cell_sort_core((const double *)bq->buf, n, inv_side, offset, dim, (int64_t *)bk->buf,
+                                (int64_t *)bo->buf, (int64_t *)bl->buf, &too_far);
         Py_END_ALLOW_THREADS
-        if (no_memory) { PyErr_NoMemory(); goto fail; }
-        if (too_far)
-            for (int d = 0; d < 6; d++) lohi[d] = -1;
+        if (status < 0) { PyErr_NoMemory(); goto fail; }
     }
-    free(ck); free(ck2); free(idx2);
     release_args(&A);
     Py_RETURN_NONE;
 fail:
-    free(ck); free(ck2); free(idx2);
+    release_args(&A);
+    return NULL;
+}
+
+/* adaptive_cells(xyz, scale, rinv, max_scale, add, reach_range, inv_side, offset, dim,
+ *                q, s, keys, order, lohi, starts, ends, ukeys, cscale, bound) -> m
+ * What delis/segment/adaptive.py's adaptive_labels computes before its union-find, in one call,
+ * with numpy's arithmetic: for xyz (n, 3) float64, q = xyz * scale (3,) per axis, rho =
+ * sqrt(x * x + y * y), s = clip(rho * rinv, 1, max_scale); the cells of q as cell_sort (keys,
+ * order, lohi); then, in cell order, q (n, 3) and s (n,) of the sorted points, and per cell
+ * (the first m rows of starts, ends, ukeys, cscale, bound, all (n,)): its points' range, key,
+ * largest s, and bound = clip((largest rho + add) / reach_range, 1, max_scale). m = the number
+ * of cells (-1 with lohi all -1 where a cell is beyond int64: the rest is then not written). */
+PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
+    PyObject *o[15];
+    double rinv, max_scale, add, reach_range, inv_side, offset;
+    long long dim;
+    args_t A = {"adaptive_cells", 0};
+    Py_buffer *b[15];
+    if (!PyArg_ParseTuple(args, "OOddddddLOOOOOOOOOO", &o[0], &o[1], &rinv, &max_scale, &add, &reach_range, &inv_side,
+                          &offset, &dim, &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11]))
+        return NULL;
+    static const int type[12] = {F64, F64, F64, F64, I64, I64, I64, I64, I64, I64, F64, F64};
+    static const char *name[12] = {"xyz", "scale", "q", "s", "keys", "order", "lohi", "starts", "ends", "ukeys",
+                                   "cscale", "bound"};
+    for (int k = 0; k < 12; k++)
+        if (!(b[k] = arg(&A, o[k], type[k], k >= 2, name[k]))) goto fail;
+    {
+        Py_ssize_t n = b[0]->len / 24;
+        int ok = b[0]->len == n * 24 && b[1]->len == 24 && b[2]->len == n * 24 && b[6]->len == 48 && dim > 0;
+        for (int k = 3; k < 12; k++)
+            if (k != 6 && b[k]->len != n * 8) ok = 0;
+        if (!ok) {
+            PyErr_SetString(PyExc_ValueError, "adaptive_cells: array sizes do not agree");
+            goto fail;
+        }
+        const double *xyz = (const double *)b[0]->buf, *sc = (const double *)b[1]->buf;
+        double *qs = (double *)b[2]->buf, *ss = (double *)b[3]->buf, *cscale = (double *)b[10]->buf;
+        double *bound = (double *)b[11]->buf;
+        int64_t *keys = (int64_t *)b[4]->buf, *order = (int64_t *)b[5]->buf, *lohi = (int64_t *)b[6]->buf;
+        int64_t *starts = (int64_t *)b[7]->buf, *ends = (int64_t *)b[8]->buf, *ukeys = (int64_t *)b[9]->buf;
+        size_t nn = (size_t)(n > 0 ? n : 1);
+        double *q = (double *)malloc(sizeof(double) * 3 * nn), *rho = (double *)malloc(sizeof(double) * nn);
+        double *s = (double *)malloc(sizeof(double) * nn);
+        if (!q || !rho || !s) { free(q); free(rho); free(s); PyErr_NoMemory(); goto fail; }
+        int too_far = 0, status;
+        Py_ssize_t m = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const double *p = xyz + 3 * i;
+            q[3 * i] = p[0] * sc[0];
+            q[3 * i + 1] = p[1] * sc[1];
+            q[3 * i + 2] = p[2] * sc[2];
+            rho[i] = sqrt(p[0] * p[0] + p[1] * p[1]);
+            double v = rho[i] * rinv;
+            v = v < 1.0 ? 1.0 : v; /* np.clip: the lower bound, then the upper */
+            s[i] = v > max_scale ? max_scale : v;
+        }
+        status = cell_sort_core(q, n, inv_side, offset, dim, keys, order, lohi, &too_far);
+        if (status == 0 && !too_far) {
+            double far = 0.0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                int64_t j = order[i];
+                qs[3 * i] = q[3 * j];
+                qs[3 * i + 1] = q[3 * j + 1];
+                qs[3 * i + 2] = q[3 * j + 2];
+                ss[i] = s[j];
+                if (i == 0 || keys[i] != keys[i - 1]) {
+                    if (m > 0) {
+                        ends[m - 1] = i;
+                        double v = (far + add) / reach_range;
+                        v = v < 1.0 ? 1.0 : v;
+                        bound[m - 1] = v > max_scale ? max_scale : v;
+                    }
+                    starts[m] = i;
+                    ukeys[m] = keys[i];
+                    cscale[m] = s[j];
+                    far = rho[j];
+                    m++;
+                } else {
+                    if (s[j] > cscale[m - 1]) cscale[m - 1] = s[j];
+                    if (rho[j] > far) far = rho[j];
+                }
+            }
+            if (m > 0) {
+                ends[m - 1] = n;
+                double v = (far + add) / reach_range;
+                v = v < 1.0 ? 1.0 : v;
+                bound[m - 1] = v > max_scale ? max_scale : v;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        free(q); free(rho); free(s);
+        if (status < 0) { PyErr_NoMemory(); goto fail; }
+        release_args(&A);
+        return PyLong_FromSsize_t(too_far ? -1 : m);
+    }
+fail:
     release_args(&A);
     return NULL;
 }

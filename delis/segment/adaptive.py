@@ -49,36 +49,36 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
     n = len(xyz)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    q = np.ascontiguousarray(xyz[:, :3] * (1.0 / np.array([radius, radius, z_radius])), dtype=np.float64)
-    rho = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1])
-    s = np.clip(rho * (1.0 / reach_range), 1.0, max_scale)
+    xyz = np.ascontiguousarray(xyz[:, :3], dtype=np.float64)
+    scale = 1.0 / np.array([radius, radius, z_radius])
     if backend == "kdtree":
-        return _kdtree_components(q, s, max_scale)
+        q = np.ascontiguousarray(xyz[:, :3] * scale, dtype=np.float64)
+        rho = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1])
+        return _kdtree_components(q, np.clip(rho * (1.0 / reach_range), 1.0, max_scale), max_scale)
     if backend != "grid":
         raise ValueError(f"unknown backend {backend!r} (expected grid or kdtree)")
     side = 1.0 / math.sqrt(3.0) * (1.0 - 1e-9)
     reach_cells = int(math.ceil(max_scale / side)) + 1
     # cell indices offset by _OFFSET so that they are positive (truncation is then floor) and keys
     # never wrap: no pass for the minimum (coordinates within +-_OFFSET/2 cells, some 45 km); the
-    # points sorted by cell key, stably (compiled: numpy's argsort(kind="stable") of the keys)
-    from .._native import cell_sort, union_find_scaled
+    # points sorted by cell key, stably, and what the union-find needs of them, in one compiled
+    # call (delis.native.reference.adaptive_cells spells it out in numpy)
+    from .._native import adaptive_cells, union_find_scaled
 
+    qo, ss = np.empty((n, 3)), np.empty(n)
     skey, order, lohi = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(6, np.int64)
-    cell_sort(q, 1.0 / side, float(_OFFSET), 2 * _OFFSET, skey, order, lohi)
-    if lohi[:3].min() < reach_cells or lohi[3:].max() >= 2 * _OFFSET - reach_cells:
+    starts, ends, ukeys = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    cscale, bound = np.empty(n), np.empty(n)
+    # a point that can join one of a cell lies less than max_scale * radius further out (BEV), so
+    # its reach is at most the cell's bound
+    m = adaptive_cells(xyz, scale, 1.0 / reach_range, float(max_scale), max_scale * radius, float(reach_range),
+                       1.0 / side, float(_OFFSET), 2 * _OFFSET, qo, ss, skey, order, lohi, starts, ends, ukeys,
+                       cscale, bound)
+    if m < 0 or lohi[:3].min() < reach_cells or lohi[3:].max() >= 2 * _OFFSET - reach_cells:
         raise ValueError("coordinates too far from the origin for the adaptive graph")
-    starts = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
-    ends = np.append(starts[1:], n).astype(np.int64)
-    ss = np.ascontiguousarray(s[order])
-    cscale = np.maximum.reduceat(ss, starts)
-    # a point that can join one of this cell lies less than max_scale * radius further out (BEV),
-    # so its reach is at most this
-    far = np.maximum.reduceat(rho[order], starts) + max_scale * radius
-    bound = np.clip(far / reach_range, 1.0, max_scale)
     offs, colmin, mind2 = _offsets(2 * _OFFSET, side, max_scale, reach_cells)
     roots = np.empty(n, dtype=np.int64)
-    union_find_scaled(np.ascontiguousarray(q[order]), ss, np.ascontiguousarray(cscale), np.ascontiguousarray(bound),
-                      np.ascontiguousarray(skey[starts]), starts.astype(np.int64), ends, offs, colmin, mind2,
+    union_find_scaled(qo, ss, cscale[:m], bound[:m], ukeys[:m], starts[:m], ends[:m], offs, colmin, mind2,
                       2 * _OFFSET, roots)
     is_root = roots == np.arange(n)
     comp = (np.cumsum(is_root) - 1)[roots]

@@ -106,6 +106,45 @@ def test_cell_sort_is_numpys_stable_argsort():
         assert np.array_equal(keys, want[0]) and np.array_equal(order, want[1]) and np.array_equal(lohi, want[2])
 
 
+def _adaptive_cells(xyz, geo):
+    from delis.segment.adaptive import _OFFSET
+
+    r, zr, reach, ms = geo
+    n, side = len(xyz), 1 / np.sqrt(3) * (1 - 1e-9)
+    out = {"q": np.empty((n, 3)), "s": np.empty(n), "keys": np.empty(n, np.int64), "order": np.empty(n, np.int64),
+           "lohi": np.empty(6, np.int64), "starts": np.empty(n, np.int64), "ends": np.empty(n, np.int64),
+           "ukeys": np.empty(n, np.int64), "cscale": np.empty(n), "bound": np.empty(n)}
+    m = _native.adaptive_cells(xyz, 1.0 / np.array([r, r, zr]), 1.0 / reach, ms, ms * r, reach, 1 / side,
+                               float(_OFFSET), 2 * _OFFSET, *out.values())
+    want = ref.adaptive_cells(xyz, r, zr, reach, ms, 1 / side, float(_OFFSET), 2 * _OFFSET)
+    return m, out, want
+
+
+@pytest.mark.realdata
+def test_adaptive_cells_are_numpys_to_the_bit(object_root):
+    """The scaled points, reaches and cells the union-find gets: numpy's, on real scans (ground
+    removed, as the segmenter sees them) and on clumps, a point alone, points on cell borders."""
+    from delis.ground import ground_mask
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig
+
+    cfg = PipelineConfig()
+    geo = (cfg.segment.adaptive_radius, cfg.segment.adaptive_z_radius, cfg.segment.adaptive_reach_range,
+           cfg.segment.adaptive_max_scale)
+    ds = open_input(str(object_root))
+    clouds = [_clumps(0), np.zeros((1, 3)), np.round(np.random.default_rng(2).normal(0, 20, (3000, 3)), 1)]
+    for i in range(0, len(ds), max(1, len(ds) // 6)):
+        p = ds[i].points
+        clouds.append(np.ascontiguousarray(p[~ground_mask(p, cfg.ground), :3], dtype=np.float64))
+    for xyz in clouds:
+        for g in (geo, (0.5, 0.5, 15.0, 1.0)):
+            m, out, want = _adaptive_cells(np.ascontiguousarray(xyz, dtype=np.float64), g)
+            assert m == len(want["starts"])
+            for k, v in want.items():
+                got = out[k][:m] if k in ("starts", "ends", "ukeys", "cscale", "bound") else out[k]
+                assert np.array_equal(got, v), k
+
+
 def test_the_adaptive_graph_refuses_a_nan_or_far_point_as_before():
     from delis.segment.adaptive import adaptive_labels
 
