@@ -8,11 +8,6 @@
 #include "glue.h"
 
 #define CHUNK 512 /* points per pass: the angles of one chunk stay in L1 */
-#if defined(__GNUC__)
-#define NOINLINE __attribute__((noinline)) /* one vectorised copy for both callers */
-#else
-#define NOINLINE
-#endif
 
 /* atan2(y, x) in double, for finite x, y not both zero: octant reduction to |u| <= tan(pi/8)
  * (one division), then the Taylor series of atan to u^21 (its remainder is under
@@ -45,7 +40,7 @@ static inline double fast_atan2(double y, double x) {
 
 /* v[i] = (atan2(y[i], x[i]) + offset) * scale for i < len, in double; NaN where x, y are not
  * finite or both zero (numpy decides those). Vectorises (restrict, double masks, -fno-trapping-math). */
-NOINLINE static void angles(const float *restrict y, const float *restrict x, double *restrict v, int len, double offset,
+SIMD_CLONES static void angles(const float *restrict y, const float *restrict x, double *restrict v, int len, double offset,
                    double scale) {
     for (int i = 0; i < len; i++) {
         double xi = x[i], yi = y[i], a = fabs(xi) + fabs(yi);

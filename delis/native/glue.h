@@ -22,6 +22,17 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* SIMD_CLONES before a hot loop's function: with GCC on x86-64 glibc, an AVX2 copy beside the
+ * baseline one, chosen when the process starts (an ifunc), so that a loop the compiler vectorises
+ * runs 4 doubles or 8 floats wide where the CPU can. Only the width changes: the same IEEE
+ * operations in the same order (no FMA: -ffp-contract=off, and "avx2" does not enable it), so
+ * both copies give the same bits. Elsewhere, the baseline copy alone. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
+#define SIMD_CLONES __attribute__((target_clones("avx2", "default"), noinline))
+#else
+#define SIMD_CLONES
+#endif
+
 /* the dtypes a kernel argument can have */
 enum { F64 = 'd', F32 = 'f', I64 = 'q', U8 = 'B' /* uint8 or bool */ };
 

@@ -8,6 +8,29 @@
  * np.maximum(-0.0, 0.0) is -0.0). */
 static inline float np_maximum(float a, float b) { return (a >= b || a != a) ? a : b; }
 
+SIMD_CLONES static void bias_relu_rows(float *restrict x, const float *restrict b, Py_ssize_t m, Py_ssize_t w) {
+    for (Py_ssize_t r = 0; r < m; r++) {
+        float *row = x + r * w;
+        for (Py_ssize_t j = 0; j < w; j++) row[j] = np_maximum(row[j] + b[j], 0.0f);
+    }
+}
+
+SIMD_CLONES static void max_pool_rows(const float *restrict x, float *restrict out, Py_ssize_t groups, Py_ssize_t n,
+                                      Py_ssize_t w) {
+    for (Py_ssize_t g = 0; g < groups; g++) {
+        const float *blk = x + g * n * w;
+        float *o = out + g * w;
+        for (Py_ssize_t j = 0; j < w; j++) o[j] = blk[j];
+        for (Py_ssize_t i = 1; i < n; i++) {
+            const float *row = blk + i * w;
+            for (Py_ssize_t j = 0; j < w; j++) {
+                float v = row[j];
+                o[j] = (v > o[j] || v != v) ? v : o[j];
+            }
+        }
+    }
+}
+
 /* bias_relu(x, b): x (m, w) float32, C order, in place: x = np.maximum(x + b, 0), b (w,) float32:
  * the same float32 sum and the same maximum as numpy's, element by element. */
 PyObject *py_bias_relu(PyObject *self, PyObject *args) {
@@ -26,10 +49,7 @@ PyObject *py_bias_relu(PyObject *self, PyObject *args) {
         const float *b = (const float *)bb->buf;
         Py_ssize_t m = bx->shape[0];
         Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t r = 0; r < m; r++) {
-            float *row = x + r * w;
-            for (Py_ssize_t j = 0; j < w; j++) row[j] = np_maximum(row[j] + b[j], 0.0f);
-        }
+        bias_relu_rows(x, b, m, w);
         Py_END_ALLOW_THREADS
     }
     release_args(&A);
@@ -60,18 +80,7 @@ PyObject *py_max_pool(PyObject *self, PyObject *args) {
         const float *x = (const float *)bx->buf;
         float *out = (float *)bo->buf;
         Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t g = 0; g < groups; g++) {
-            const float *blk = x + g * n * w;
-            float *o = out + g * w;
-            for (Py_ssize_t j = 0; j < w; j++) o[j] = blk[j];
-            for (Py_ssize_t i = 1; i < n; i++) {
-                const float *row = blk + i * w;
-                for (Py_ssize_t j = 0; j < w; j++) {
-                    float v = row[j];
-                    o[j] = (v > o[j] || v != v) ? v : o[j];
-                }
-            }
-        }
+        max_pool_rows(x, out, groups, n, w);
         Py_END_ALLOW_THREADS
     }
     release_args(&A);
