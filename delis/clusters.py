@@ -51,7 +51,7 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
     cents = np.stack([np.bincount(lv, weights=q[:, d], minlength=K) for d in range(3)], 1).astype(np.float64)
     cents /= np.maximum(counts, 1)[:, None]
     boxes = fit_boxes(q, lv, K)
-    raw = q[_resample_all(lv, counts, cfg, rng, q)].astype(np.float32).reshape(K, cfg.n_points, 3)
+    raw = np.take(q, _resample_all(lv, counts, cfg, rng, q), axis=0).astype(np.float32).reshape(K, cfg.n_points, 3)
     return Segments(
         labels=labels,
         centroids=cents.astype(np.float32),
