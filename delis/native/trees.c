@@ -83,9 +83,10 @@ PyObject *py_tree_raw(PyObject *self, PyObject *args) {
                 int nr = k - r0 < ROWS ? (int)(k - r0) : ROWS;
                 int32_t j[ROWS];
                 const double *x[ROWS];
+                static const double none = 0.0; /* a leaf reads feature 0: there is none without features */
                 for (int q = 0; q < ROWS; q++) {
                     j[q] = root;
-                    x[q] = X + (r0 + (q < nr ? q : 0)) * nf;
+                    x[q] = nf ? X + (r0 + (q < nr ? q : 0)) * nf : &none;
                 }
                 for (;;) {
                     int walking = 0;

@@ -273,6 +273,14 @@ def test_tree_raw_with_a_stump_and_a_lopsided_tree():
     assert np.array_equal(out, ref.tree_raw(X, a))
     assert out[:, 1].tolist() == [-0.125] * len(X)
     assert out[:, 0].tolist() == [-0.5, 2.5, 3.5, -0.5, 3.5, -0.5, 2.5, 3.5, -0.5, 2.5]
+    # trees that are leaves only, over rows without features
+    leaves = {k: v[[0, 2]] if k in ("threshold", "missing_left", "is_leaf", "value") else v for k, v in a.items()}
+    leaves.update(feature=np.zeros(2, np.int64), left=np.zeros(2, np.int64), right=np.zeros(2, np.int64),
+                  roots=np.array([0, 1], np.int64))
+    out = np.zeros((3, 2))
+    _native.tree_raw(np.zeros((3, 0)), *(leaves[k] for k in ("feature", "threshold", "left", "right", "missing_left",
+                                                             "is_leaf", "value", "roots", "tree_class")), out)
+    assert out.tolist() == [[-1.0, 0.125]] * 3
 
 
 def test_lexsort_groups_is_numpys_lexsort():
