@@ -1,7 +1,9 @@
-/* The numpy PointNet's element-wise steps (delis/classify/numpy_net.py), for delis._native: the
- * bias and ReLU after a layer's matrix product, and the max-pool over a cluster's points. The
- * products stay numpy's (OpenBLAS); these two passes were half the network's time, numpy making
- * a new array per step and reducing over the middle axis one element at a time. */
+/* The classifier's element-wise kernels, for delis._native: the numpy PointNet's bias and ReLU
+ * after a layer's matrix product and its max-pool over a cluster's points
+ * (delis/classify/numpy_net.py), and the shape features' centring and moment sums
+ * (delis/classify/shape.py). The PointNet's products stay numpy's (OpenBLAS); these passes were
+ * half the network's time, numpy making a new array per step and reducing over the middle axis
+ * one element at a time. Each does numpy's arithmetic in numpy's order, to the bit. */
 #include "glue.h"
 
 /* numpy's np.maximum(a, b) for float32: a where a >= b or a is NaN, else b (so NaN spreads, and

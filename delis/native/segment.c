@@ -455,15 +455,6 @@ fail:
     return NULL;
 }
 
-/* cell_sort(q, inv_side, offset, dim, keys, order, lohi)
- * The cells of the adaptive graph's grid (delis/segment/adaptive.py) and the points in cell
- * order: q (n, 3) float64; a point's cell is c_d = (int64)(q_d * inv_side + offset) per axis
- * (offset keeps them positive, so that the cast is the floor), its key (c_x * dim + c_y) * dim
- * + c_z. Writes order (n,) int64 the points sorted by key, stably (numpy's argsort(kind="stable")),
- * keys (n,) int64 the sorted keys, and lohi (6,) int64 the smallest and largest cell per axis
- * (x, y, z lows, then highs; all -1 where a coordinate is NaN or its cell beyond int64, and the
- * rest is then not to be used). The sort is a stable radix sort on the keys relative to the
- * smallest cell, which order as the keys do. */
 /* The work of cell_sort on plain buffers (no Python calls: it may run without the GIL): fills
  * keys, order and lohi; sets *too_far where a cell is beyond int64 (lohi is then all -1). -1 when
  * out of memory, else 0. */
@@ -532,6 +523,15 @@ static int cell_sort_core(const double *q, Py_ssize_t n, double inv_side, double
     return no_memory ? -1 : 0;
 }
 
+/* cell_sort(q, inv_side, offset, dim, keys, order, lohi)
+ * The cells of the adaptive graph's grid (delis/segment/adaptive.py) and the points in cell
+ * order: q (n, 3) float64; a point's cell is c_d = (int64)(q_d * inv_side + offset) per axis
+ * (offset keeps them positive, so that the cast is the floor), its key (c_x * dim + c_y) * dim
+ * + c_z. Writes order (n,) int64 the points sorted by key, stably (numpy's argsort(kind="stable")),
+ * keys (n,) int64 the sorted keys, and lohi (6,) int64 the smallest and largest cell per axis
+ * (x, y, z lows, then highs; all -1 where a coordinate is NaN or its cell beyond int64, and the
+ * rest is then not to be used). The sort is a stable radix sort on the keys relative to the
+ * smallest cell, which order as the keys do. */
 PyObject *py_cell_sort(PyObject *self, PyObject *args) {
     PyObject *o_q, *o_keys, *o_order, *o_lohi;
     double inv_side, offset;
