@@ -112,9 +112,9 @@ def recipe_mismatches(recipe, meta: dict) -> list[str]:
     elif isinstance(recipe, ShapeRecipe):
         pw = meta.get("pointnet_weight", {})
         want = {"near": recipe.pointnet_weight[0], "far": recipe.pointnet_weight[1], "near_range": recipe.near_range,
-                "seed": recipe.seed}
+                "seed": recipe.seed, "misc_logit_bias": recipe.misc_bias}
         got = {"near": pw.get("near"), "far": pw.get("far"), "near_range": pw.get("near_range"),
-               "seed": meta.get("seed")}
+               "seed": meta.get("seed"), "misc_logit_bias": meta.get("misc_logit_bias")}
     else:
         raise TypeError(f"no bundled file is made by a {type(recipe).__name__}")
     return [f"{k}: the file says {got[k]!r}, the recipe {want[k]!r}" for k in want if got.get(k) != want[k]]
@@ -139,3 +139,27 @@ def stamp_bundled(weights: str | os.PathLike, command: str, check: bool = False)
     L.save_export(pt.with_suffix(".npz"), pt)
     stamp_npz(shape, provenance(ShapeRecipe(), {}, command, extra=extra))
     return []
+
+
+def set_combination(weights: str | os.PathLike, command: str) -> dict:
+    """Write :class:`~.recipe.ShapeRecipe`'s combination settings (the PointNet's weight by range
+    and the Misc prior) into the bundled shape_gb.npz's meta in folder ``weights``, with a
+    provenance that says so; the trees are not touched. For when the rules that choose them, on
+    more data, choose otherwise than when the trees were made. Returns the new meta."""
+    from .recipe import ShapeRecipe
+
+    r = ShapeRecipe()
+    path = Path(weights) / "shape_gb.npz"
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    before = {"pointnet_weight": meta.get("pointnet_weight"), "misc_logit_bias": meta.get("misc_logit_bias")}
+    meta["pointnet_weight"] = {"near": float(r.pointnet_weight[0]), "far": float(r.pointnet_weight[1]),
+                               "near_range": float(r.near_range)}
+    meta["misc_logit_bias"] = float(r.misc_bias)
+    meta["provenance"] = provenance(r, {}, command, extra={
+        "inputs_note": "the trees are those made before inputs were recorded; only the combination's settings "
+                       "were set afterwards", "combination_before": before})
+    arrays["meta"] = np.array(json.dumps(meta, default=str))
+    L.atomic_write(path, lambda f: np.savez_compressed(f, **arrays), overwrite=True)
+    return meta

@@ -142,7 +142,7 @@ def train_shape(recipe: ShapeRecipe, out: str | os.PathLike, command: str, root=
         raise L.DelisError("missing: the bundled trees train on the thesis clusters too", tfile)
     X, y, w = shape_training(real, set(), extra=thesis_shape_rows(L.load_cluster_file(tfile)))
     meta = {"command": command, "scans": len(real), "folds": sorted({d.fold for d in real}), "stage_key": key,
-            "misc_logit_bias": 0.0,
+            "misc_logit_bias": float(recipe.misc_bias),
             "thesis_clusters": {"file": "delis_clusters/train.npz", "classes": list(THESIS_SHAPE_CLASSES),
                                 "weight": THESIS_SHAPE_WEIGHT, "count": int((w != 1).sum())},
             "pointnet_weight": {"near": float(recipe.pointnet_weight[0]), "far": float(recipe.pointnet_weight[1]),

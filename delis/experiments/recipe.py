@@ -104,15 +104,17 @@ class ShapeRecipe:
     """The bundled shape model (delis/classify/weights/shape_gb.npz) and how delis combines it with
     the PointNet: ``pointnet_weight`` (near, far) within and beyond ``near_range`` metres.
 
-    The weight is part of the recipe (it was chosen by eval_real's fixed rule on every fold,
-    report.json ``weights.all_folds``, 0.6 / 0.5 when the bundled file was made); it is not read
-    from a cache."""
+    The weight and ``misc_bias``, the Misc prior of the combination, are part of the recipe:
+    eval_real's fixed rules on every fold chose them (report.json ``weights.all_folds`` and
+    ``combined.nested.prior_all_folds``; 0.5 / 0.5 and 1.0 on the 22 folds on 2026-12-23 21:36,
+    where the trees were made with 0.6 / 0.5 and 0). They are not read from a cache."""
 
     raw_step: int = 5
     min_points: int = 20
     seed: int = 1
-    pointnet_weight: tuple[float, float] = (0.6, 0.5)
+    pointnet_weight: tuple[float, float] = (0.5, 0.5)
     near_range: float = 20.0
+    misc_bias: float = 1.0
 
 
 @dataclass(frozen=True)

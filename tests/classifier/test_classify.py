@@ -225,7 +225,8 @@ def test_misc_bias_is_a_prior_on_the_misc_logit(tiny_model):
     odds0, odds2 = p0[:, mi] / (1 - p0[:, mi]), p2[:, mi] / (1 - p2[:, mi])
     assert np.allclose(odds2 / odds0, np.exp(2.0), rtol=1e-3)
     assert Classifier(threads=1, shape_model=False).misc_bias == 1.0  # the bundled model's, from its checkpoint
-    assert Classifier(threads=1).misc_bias == 0.0  # the bundled shape model's, for the combined probabilities
+    # the bundled shape model's, for the combined probabilities (eval_real's rule on every fold)
+    assert Classifier(threads=1).misc_bias == 1.0
 
 
 def test_classify_takes_the_folder_delis_segment_wrote(tmp_path, capsys):

@@ -147,7 +147,7 @@ def test_the_bundled_shape_model_loads_and_says_what_it_was_trained_on():
     assert m is not None and m.classes == ("Car", "Pedestrian", "Cyclist", "Misc")
     assert BUNDLED_SHAPE_MODEL.stat().st_size < 2_000_000
     assert m.meta["command"].startswith("python scripts/train_shape.py")
-    assert min(m.meta["trained_on"].values()) >= 15 and m.meta["misc_logit_bias"] == 0.0
+    assert min(m.meta["trained_on"].values()) >= 15 and m.meta["misc_logit_bias"] == 1.0
     # the thesis's Car, Pedestrian and Cyclist clusters train it too, at a quarter weight
     th = m.meta["thesis_clusters"]
     assert th["classes"] == ["Car", "Pedestrian", "Cyclist"] and th["weight"] == 0.25 and th["count"] == 1536
@@ -168,7 +168,7 @@ def test_detect_combines_the_pointnet_and_the_shape_model(object_root, tmp_path)
     assert clf.shape is not None and alone.class_scores.shape == got.class_scores.shape
     # by hand: the network with no Misc prior, the trees (reading heights in the frame the stages
     # saw: the scan's road brought to 1.73 m, z_offset), their geometric mean weighted by range as
-    # the bundled trees' meta says, then the prior (0)
+    # the bundled trees' meta says, then the prior (theirs: 1.0)
     pn = clf.predict_raw(segs.raw_points, context=segs.context, misc_bias=0.0).astype(np.float64)
     dz = np.array([0, 0, float(segs.z_offset)])
     assert 0 < abs(dz[2]) < 0.3
@@ -178,7 +178,10 @@ def test_detect_combines_the_pointnet_and_the_shape_model(object_root, tmp_path)
 
     w = pointnet_weights(segs.centroids, clf.shape.meta["pointnet_weight"])
     assert set(np.unique(w)) <= {clf.shape.meta["pointnet_weight"]["near"], clf.shape.meta["pointnet_weight"]["far"]}
-    ref = combine(pn, clf.shape.predict_proba(X), w)
+    from delis.classify.classifier import with_misc_prior
+
+    assert clf.misc_bias == clf.shape.meta["misc_logit_bias"] == 1.0
+    ref = with_misc_prior(combine(pn, clf.shape.predict_proba(X), w), CLASSES, clf.misc_bias)
     assert np.allclose(got.class_scores, ref, atol=1e-6)
     assert np.array_equal(got.class_ids, ref.argmax(1))
     # the PointNet alone keeps its own prior (1.0): more Misc than with no prior

@@ -292,7 +292,9 @@ def test_the_recipes_agree_with_the_bundled_files_and_stamp_them(tmp_path):
     shape_meta = L.ShapeModel.load(weights / "shape_gb.npz").meta
     assert recipe_mismatches(ShapeRecipe(), shape_meta) == []
     assert recipe_mismatches(ShapeRecipe(pointnet_weight=(0.9, 0.5)), shape_meta) == \
-        ["near: the file says 0.6, the recipe 0.9"]
+        ["near: the file says 0.5, the recipe 0.9"]
+    assert recipe_mismatches(ShapeRecipe(misc_bias=0.0), shape_meta) == \
+        ["misc_logit_bias: the file says 1.0, the recipe 0.0"]
     npz = weights / "delis_pointnet.npz"
     with np.load(npz) as z:
         pn_meta = json.loads(str(z["meta"]))["meta"]  # the checkpoint's meta, as the export keeps it
@@ -304,7 +306,7 @@ def test_the_recipes_agree_with_the_bundled_files_and_stamp_them(tmp_path):
     prov = provenance(ShapeRecipe(), {"scan": tmp_path / "input.bin", "gone": tmp_path / "no"}, "cmd", tmp_path)
     stamp_npz(f, prov)
     got = read_provenance(f)
-    assert got["recipe"]["pointnet_weight"] == [0.6, 0.5] and got["recipe_type"] == "ShapeRecipe"
+    assert got["recipe"]["pointnet_weight"] == [0.5, 0.5] and got["recipe_type"] == "ShapeRecipe"
     assert got["inputs"]["scan"] == {"path": "input.bin", "sha256":
                                      "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"}
     assert got["inputs"]["gone"]["sha256"] is None
