@@ -125,7 +125,7 @@ def classifier_options(f: Callable) -> Callable:
                      help="Leave clusters scoring below this out of the KITTI .txt (the npz keeps them all).")(f)
     f = click.option("--misc-bias", type=float, default=None,
                      help="Added to the Misc logit (a prior against false alarms) "
-                          "[default: the model's; bundled: 0 with the shape model, 1.0 without].")(f)
+                          "[default: the model's; bundled: 1.0, with the shape model and without].")(f)
     f = click.option("--shape-model/--no-shape-model", default=True, show_default=True,
                      help="Combine the PointNet with the bundled shape model (gradient-boosted trees on each "
                           "cluster's size, shape and context), or classify with the PointNet alone. With --model, "
