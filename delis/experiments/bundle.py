@@ -60,14 +60,22 @@ def provenance(recipe, inputs: dict[str, str | os.PathLike], command: str, base:
 def stamp_npz(path: str | os.PathLike, prov: dict) -> None:
     """Add ``prov`` under ``provenance`` to the JSON ``meta`` of a bundled .npz (the shape model,
     the numpy export of the PointNet); the arrays are written back unchanged."""
+    update_npz_meta(path, {"provenance": prov})
+
+
+def update_npz_meta(path: str | os.PathLike, fields: dict) -> dict:
+    """Set ``fields`` in the JSON ``meta`` of a bundled .npz, the arrays written back unchanged;
+    returns the meta as it was before."""
     with np.load(path, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     if "meta" not in arrays:
         raise L.DelisError("no meta to stamp (not a bundled delis file)", path)
     meta = json.loads(str(arrays["meta"]))
-    meta["provenance"] = prov
+    before = dict(meta)
+    meta.update(fields)
     arrays["meta"] = np.array(json.dumps(meta, default=str))
     L.atomic_write(Path(path), lambda f: np.savez_compressed(f, **arrays), overwrite=True)
+    return before
 
 
 def stamp_checkpoint(path: str | os.PathLike, prov: dict) -> None:
@@ -150,16 +158,13 @@ def set_combination(weights: str | os.PathLike, command: str) -> dict:
 
     r = ShapeRecipe()
     path = Path(weights) / "shape_gb.npz"
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    meta = json.loads(str(arrays["meta"]))
+    meta = L.ShapeModel.load(path).meta
     before = {"pointnet_weight": meta.get("pointnet_weight"), "misc_logit_bias": meta.get("misc_logit_bias")}
-    meta["pointnet_weight"] = {"near": float(r.pointnet_weight[0]), "far": float(r.pointnet_weight[1]),
-                               "near_range": float(r.near_range)}
-    meta["misc_logit_bias"] = float(r.misc_bias)
-    meta["provenance"] = provenance(r, {}, command, extra={
-        "inputs_note": "the trees are those made before inputs were recorded; only the combination's settings "
-                       "were set afterwards", "combination_before": before})
-    arrays["meta"] = np.array(json.dumps(meta, default=str))
-    L.atomic_write(path, lambda f: np.savez_compressed(f, **arrays), overwrite=True)
-    return meta
+    fields = {"pointnet_weight": {"near": float(r.pointnet_weight[0]), "far": float(r.pointnet_weight[1]),
+                                  "near_range": float(r.near_range)},
+              "misc_logit_bias": float(r.misc_bias),
+              "provenance": provenance(r, {}, command, extra={
+                  "inputs_note": "the trees are those made before inputs were recorded; only the combination's "
+                                 "settings were set afterwards", "combination_before": before})}
+    update_npz_meta(path, fields)
+    return meta | fields

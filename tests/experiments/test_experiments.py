@@ -314,6 +314,17 @@ def test_the_recipes_agree_with_the_bundled_files_and_stamp_them(tmp_path):
         assert set(a.files) == set(b.files)
         assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
     assert L.ShapeModel.load(f).meta["pointnet_weight"] == shape_meta["pointnet_weight"]
+    # --combination: the recipe's weight and prior into the meta, every tree as it was
+    from delis.experiments.bundle import set_combination
+
+    g = tmp_path / "combo"
+    g.mkdir()
+    shutil.copy(weights / "shape_gb.npz", g / "shape_gb.npz")
+    meta = set_combination(g, "cmd")
+    assert recipe_mismatches(ShapeRecipe(), L.ShapeModel.load(g / "shape_gb.npz").meta) == []
+    assert meta["provenance"]["combination_before"]["misc_logit_bias"] == shape_meta["misc_logit_bias"]
+    with np.load(weights / "shape_gb.npz") as a, np.load(g / "shape_gb.npz") as b:
+        assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
 
 
 # --- the scripts: thin, and standing alone -------------------------------------------------------
