@@ -562,6 +562,12 @@ fail:
     return NULL;
 }
 
+/* numpy's np.clip(v, lo, hi) of a number (not NaN), lo <= hi: the lower bound, then the upper. */
+static inline double np_clip(double v, double lo, double hi) {
+    v = v < lo ? lo : v;
+    return v > hi ? hi : v;
+}
+
 /* adaptive_cells(xyz, scale, rinv, max_scale, add, reach_range, inv_side, offset, dim,
  *                q, s, keys, order, lohi, starts, ends, ukeys, cscale, bound) -> m
  * What delis/segment/adaptive.py's adaptive_labels computes before its union-find, in one call,
@@ -612,13 +618,12 @@ PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
             q[3 * i + 1] = p[1] * sc[1];
             q[3 * i + 2] = p[2] * sc[2];
             rho[i] = sqrt(p[0] * p[0] + p[1] * p[1]);
-            double v = rho[i] * rinv;
-            v = v < 1.0 ? 1.0 : v; /* np.clip: the lower bound, then the upper */
-            s[i] = v > max_scale ? max_scale : v;
+            s[i] = np_clip(rho[i] * rinv, 1.0, max_scale);
         }
         status = cell_sort_core(q, n, inv_side, offset, dim, keys, order, lohi, &too_far);
         if (status == 0 && !too_far) {
-            double far = 0.0;
+            /* in cell order: the points, and per cell its first point, key, largest s and (in
+             * bound, for now) largest rho */
             for (Py_ssize_t i = 0; i < n; i++) {
                 int64_t j = order[i];
                 qs[3 * i] = q[3 * j];
@@ -626,27 +631,19 @@ PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
                 qs[3 * i + 2] = q[3 * j + 2];
                 ss[i] = s[j];
                 if (i == 0 || keys[i] != keys[i - 1]) {
-                    if (m > 0) {
-                        ends[m - 1] = i;
-                        double v = (far + add) / reach_range;
-                        v = v < 1.0 ? 1.0 : v;
-                        bound[m - 1] = v > max_scale ? max_scale : v;
-                    }
                     starts[m] = i;
                     ukeys[m] = keys[i];
                     cscale[m] = s[j];
-                    far = rho[j];
+                    bound[m] = rho[j];
                     m++;
                 } else {
                     if (s[j] > cscale[m - 1]) cscale[m - 1] = s[j];
-                    if (rho[j] > far) far = rho[j];
+                    if (rho[j] > bound[m - 1]) bound[m - 1] = rho[j];
                 }
             }
-            if (m > 0) {
-                ends[m - 1] = n;
-                double v = (far + add) / reach_range;
-                v = v < 1.0 ? 1.0 : v;
-                bound[m - 1] = v > max_scale ? max_scale : v;
+            for (Py_ssize_t c = 0; c < m; c++) {
+                ends[c] = c + 1 < m ? starts[c + 1] : n;
+                bound[c] = np_clip((bound[c] + add) / reach_range, 1.0, max_scale);
             }
         }
         Py_END_ALLOW_THREADS
