@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .geometry import fit_boxes
+from .geometry import fit_boxes, xyz_rows
 from .sample import SampleConfig, normalize, resample_indices
 
 if TYPE_CHECKING:
@@ -44,8 +44,7 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
     K = int(keep.sum())
     counts = counts[keep]
     idx = np.flatnonzero(labels >= 0)
-    # only the clustered points (np.take copies whole rows: ten times faster than points[idx, :3])
-    q = np.asarray(np.take(points, idx, axis=0)[:, :3], dtype=np.float64)
+    q = xyz_rows(points, idx, np.float64)  # only the clustered points
     lv = labels[idx]
     # float64 even when no point is clustered (np.bincount of nothing is int64)
     cents = np.stack([np.bincount(lv, weights=q[:, d], minlength=K) for d in range(3)], 1).astype(np.float64)

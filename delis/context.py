@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .angles import azimuth_bins, elevation_rows
+from .geometry import xyz_rows
 
 CONTEXT_NAMES: tuple[str, ...] = ("has_context", "occluded", "bottom_above_ground", "rings", "azimuth_span",
                                   "range", "log_points")
@@ -91,7 +92,7 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     # --- range image of the non-ground points: nearest point and its cluster per cell
     W, H = cfg.azimuth_bins, cfg.n_rows
     idx = np.flatnonzero(~g)
-    q = np.asarray(np.take(pts, idx, axis=0)[:, :3], dtype=np.float32)  # take: 10x faster than pts[idx, :3]
+    q = xyz_rows(pts, idx, np.float32)
     ok = np.isfinite(q[:, 0] + q[:, 1] + q[:, 2])
     if not ok.all():
         idx, q = idx[ok], q[ok]
@@ -125,7 +126,7 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     out[:, 4] = np.where(cmax >= cmin, (cmax - cmin + 1) * (360.0 / W), 0.0)
     # --- local ground height around each centroid
     gi = np.flatnonzero(g)[::4]  # every 4th ground point is plenty for a mean height
-    gp = np.asarray(np.take(pts, gi, axis=0)[:, :3], dtype=np.float32)
+    gp = xyz_rows(pts, gi, np.float32)
     gp = gp[np.isfinite(gp[:, 0] + gp[:, 1] + gp[:, 2])]
     gz = _local_ground(gp[:, 0], gp[:, 1], gp[:, 2], cx, cy, cfg)
     out[:, 2] = np.where(cnt > 0, zmin - gz, 0.0)
