@@ -36,7 +36,7 @@
 /* the dtypes a kernel argument can have */
 enum { F64 = 'd', F32 = 'f', I64 = 'q', U8 = 'B' /* uint8 or bool */ };
 
-#define GLUE_MAX_ARGS 12
+#define GLUE_MAX_ARGS 16
 
 /* The buffers of one call: arg() adds one, release_args() lets them all go. */
 typedef struct {
@@ -99,6 +99,7 @@ void group_slots(const int64_t *g, Py_ssize_t n, Py_ssize_t k, int64_t *start, i
 PyObject *py_union_find(PyObject *self, PyObject *args);         /* segment.c */
 PyObject *py_union_find_scaled(PyObject *self, PyObject *args);  /* segment.c */
 PyObject *py_absorb(PyObject *self, PyObject *args);             /* segment.c */
+PyObject *py_component_labels(PyObject *self, PyObject *args);   /* segment.c */
 PyObject *py_cell_sort(PyObject *self, PyObject *args);          /* segment.c */
 PyObject *py_adaptive_cells(PyObject *self, PyObject *args);     /* segment.c */
 PyObject *py_ground_sums(PyObject *self, PyObject *args);        /* ground.c */

@@ -30,6 +30,8 @@ static PyMethodDef methods[] = {
     {"union_find", py_union_find, METH_VARARGS, "Radius-graph union-find over clique cells (see radius_graph.py)."},
     {"union_find_scaled", py_union_find_scaled, METH_VARARGS,
      "Radius-graph union-find with a reach per point (see delis/segment/adaptive.py)."},
+    {"component_labels", py_component_labels, METH_VARARGS,
+     "The adaptive graph's components from its bands and strips, numbered (see delis/segment/adaptive.py)."},
     {"absorb_fragments", py_absorb, METH_VARARGS,
      "Join clusters of few points to their nearest cluster (see delis/segment/adaptive.py)."},
     {"cell_sort", py_cell_sort, METH_VARARGS, "Grid cells of points, and the points sorted by cell (see adaptive.py)."},

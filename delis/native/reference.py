@@ -77,6 +77,24 @@ def adaptive_components(xyz: np.ndarray, radius: float, z_radius: float, reach_r
     return _components(len(xyz), pairs[d2 < sp * sp])
 
 
+def component_labels(parent: np.ndarray, pa: np.ndarray, pb: np.ndarray, q: np.ndarray, order: np.ndarray,
+                     inv_side: float, offset: float, dim: int) -> np.ndarray:
+    """``component_labels``: the components of the forest ``parent`` and the pairs (pa, pb) over the
+    sorted points, numbered by the smallest key of a cell ``(q * inv_side + offset)`` among their
+    points; (n,) for the input points (sorted point i is input point ``order[i]``)."""
+    n = len(parent)
+    comp = _components(n, np.c_[np.r_[np.arange(n), pa], np.r_[parent, pb]])
+    cells = (q * inv_side + offset).astype(np.int64)
+    key = (cells[:, 0] * dim + cells[:, 1]) * dim + cells[:, 2]
+    first = np.full(comp.max() + 1, np.iinfo(np.int64).max)
+    np.minimum.at(first, comp, key)
+    rank = np.empty_like(first)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    out = np.empty(n, dtype=np.int64)
+    out[order] = rank[comp]
+    return out
+
+
 def absorb_fragments(xyz, labels, radius, z_radius, reach_range, max_scale, small, reach) -> np.ndarray:
     """``absorb_fragments`` by brute force: every small-cluster point against every point; the
     joined clusters numbered by their smallest old id, in order."""
@@ -420,17 +438,27 @@ def shape_moments(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def adaptive_cells(xyz: np.ndarray, radius: float, z_radius: float, reach_range: float, max_scale: float,
-                   inv_side: float, offset: float, dim: int) -> dict:
-    """What :func:`delis.segment.adaptive.adaptive_labels` hands its union-find (``adaptive_cells``):
-    the scaled points q and reaches s in cell order, and per cell its points' range, key, largest
-    reach and the bound on the reach of a point that can join it; with the sort (``keys``,
-    ``order``, ``lohi``) of :func:`cell_sort`."""
+                   inv_side: float, offset: float, dim: int, edges=(), inv_sides=None) -> dict:
+    """What :func:`delis.segment.adaptive.adaptive_labels` hands its union-finds (``adaptive_cells``):
+    the scaled points q, reaches s and t = range / reach_range in band-then-cell order, and per cell
+    its points' range, key, largest reach and the bound on the reach of a point that can join it;
+    with the sort (``keys``, ``order``, ``lohi``) of :func:`cell_sort`, in the grid of each point's
+    band (the number of ``edges`` at or below its s; band b's inverse side ``inv_sides[b]``, else
+    ``inv_side`` for one band), and the first cell of every band (``band_cells``)."""
     q = xyz[:, :3] * (1.0 / np.array([radius, radius, z_radius]))
     rho = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1])
-    s = np.clip(rho * (1.0 / reach_range), 1.0, max_scale)
-    keys, order, lohi = cell_sort(q, inv_side, offset, dim)
-    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    t = rho * (1.0 / reach_range)
+    s = np.clip(t, 1.0, max_scale)
+    inv = np.array([inv_side] if inv_sides is None else inv_sides, dtype=np.float64)
+    band = np.searchsorted(np.asarray(edges, dtype=np.float64), s, side="right")
+    cells = (q * inv[band][:, None] + offset).astype(np.int64)
+    key = (cells[:, 0] * dim + cells[:, 1]) * dim + cells[:, 2]
+    order = np.lexsort((key, band))  # stable
+    keys, bands = key[order], band[order]
+    starts = np.flatnonzero(np.r_[True, (keys[1:] != keys[:-1]) | (bands[1:] != bands[:-1])])
     far = np.maximum.reduceat(rho[order], starts) + max_scale * radius
-    return {"q": q[order], "s": s[order], "keys": keys, "order": order, "lohi": lohi, "starts": starts,
-            "ends": np.append(starts[1:], len(xyz)), "ukeys": keys[starts],
-            "cscale": np.maximum.reduceat(s[order], starts), "bound": np.clip(far / reach_range, 1.0, max_scale)}
+    return {"q": q[order], "s": s[order], "t": t[order], "keys": keys, "order": order,
+            "lohi": np.r_[cells.min(0), cells.max(0)], "starts": starts, "ends": np.append(starts[1:], len(xyz)),
+            "ukeys": keys[starts], "cscale": np.maximum.reduceat(s[order], starts),
+            "bound": np.clip(far / reach_range, 1.0, max_scale),
+            "band_cells": np.searchsorted(bands[starts], np.arange(len(inv) + 1))}

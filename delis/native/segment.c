@@ -5,6 +5,8 @@
 
 #include <string.h>
 
+static int radix_sort(uint64_t *key, int64_t *order, Py_ssize_t n, uint64_t *tmp, int64_t *itmp);
+
 /* union_find(pts, ukeys, starts, ends, offs, r2, parent)
  * pts (n, 3) float64 sorted by cell; ukeys (m,) sorted cell keys; starts, ends (m,) point ranges;
  * offs (g, 3) int64 rows (key offset of column, dz_min, dz_max); parent (n,) int64 output: the
@@ -298,6 +300,100 @@ fail:
     return NULL;
 }
 
+/* component_labels(parent, pa, pb, q, order, inv_side, offset, dim, out) -> the number of components
+ * The components of the adaptive graph from its pieces (delis/segment/adaptive.py): parent (n,)
+ * int64 a union-find forest over the sorted points (each band's union-find; it is changed), pa, pb
+ * (k,) int64 pairs of sorted points that join too (found in the strips across the bands' edges);
+ * q (n, 3) float64 the sorted scaled points and order (n,) int64 the input point of each. out (n,)
+ * int64 gets every input point's component, the components numbered by the smallest key, among
+ * their points, of a cell of the finest grid (inv_side, offset, dim as cell_sort): the order in
+ * which a union-find over that one grid, which roots a component at its first point in key order,
+ * numbers them. (That grid's cells are cliques, so no two components share a cell.) */
+PyObject *py_component_labels(PyObject *self, PyObject *args) {
+    PyObject *o_par, *o_pa, *o_pb, *o_q, *o_ord, *o_out;
+    double inv_side, offset;
+    long long dim;
+    Py_buffer *bpar, *bpa, *bpb, *bq, *bo, *bout;
+    args_t A = {"component_labels", 0};
+    Py_ssize_t result = -1;
+    if (!PyArg_ParseTuple(args, "OOOOOddLO", &o_par, &o_pa, &o_pb, &o_q, &o_ord, &inv_side, &offset, &dim, &o_out))
+        return NULL;
+    if (!(bpar = arg(&A, o_par, I64, 1, "parent")) || !(bpa = arg(&A, o_pa, I64, 0, "pa")) ||
+        !(bpb = arg(&A, o_pb, I64, 0, "pb")) || !(bq = arg(&A, o_q, F64, 0, "q")) ||
+        !(bo = arg(&A, o_ord, I64, 0, "order")) || !(bout = arg(&A, o_out, I64, 1, "out")))
+        goto fail;
+    {
+        int64_t *parent = (int64_t *)bpar->buf, *out = (int64_t *)bout->buf;
+        const int64_t *pa = (const int64_t *)bpa->buf, *pb = (const int64_t *)bpb->buf;
+        const int64_t *order = (const int64_t *)bo->buf;
+        const double *q = (const double *)bq->buf;
+        Py_ssize_t n = bpar->len / 8, k = bpa->len / 8;
+        int ok = bpb->len == k * 8 && bq->len == n * 24 && bo->len == n * 8 && bout->len == n * 8 && dim > 0;
+        for (Py_ssize_t i = 0; ok && i < n; i++)
+            if (parent[i] < 0 || parent[i] >= n || order[i] < 0 || order[i] >= n) ok = 0;
+        for (Py_ssize_t i = 0; ok && i < k; i++)
+            if (pa[i] < 0 || pa[i] >= n || pb[i] < 0 || pb[i] >= n) ok = 0;
+        if (!ok) {
+            PyErr_SetString(PyExc_ValueError, "component_labels: array sizes do not agree, or an index is out of range");
+            goto fail;
+        }
+        size_t nn = (size_t)(n > 0 ? n : 1);
+        uint64_t *best = (uint64_t *)malloc(sizeof(uint64_t) * nn), *rk = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+        uint64_t *tmp = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+        int64_t *ri = (int64_t *)malloc(sizeof(int64_t) * nn), *itmp = (int64_t *)malloc(sizeof(int64_t) * nn);
+        if (!best || !rk || !tmp || !ri || !itmp) {
+            free(best); free(rk); free(tmp); free(ri); free(itmp);
+            PyErr_NoMemory();
+            goto fail;
+        }
+        int bad = 0, no_memory = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < k; i++) {
+            int64_t ra = find(parent, pa[i]), rb = find(parent, pb[i]);
+            if (ra < rb) parent[rb] = ra; else if (rb < ra) parent[ra] = rb;
+        }
+        for (Py_ssize_t i = 0; i < n; i++) best[i] = UINT64_MAX;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            int64_t c[3];
+            for (int d = 0; d < 3; d++) {
+                double v = q[3 * i + d] * inv_side + offset;
+                if (!(v >= 0.0 && v < (double)dim)) { bad = 1; v = 0.0; }
+                c[d] = (int64_t)v;
+            }
+            uint64_t key = (uint64_t)((c[0] * dim + c[1]) * dim + c[2]);
+            int64_t r = find(parent, i);
+            parent[i] = r;
+            if (key < best[r]) best[r] = key;
+        }
+        Py_ssize_t nc = 0;
+        uint64_t kmin = UINT64_MAX;
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (parent[i] == i) {
+                rk[nc] = best[i];
+                ri[nc++] = i;
+                if (best[i] < kmin) kmin = best[i];
+            }
+        for (Py_ssize_t c = 0; c < nc; c++) rk[c] -= kmin;
+        no_memory = radix_sort(rk, ri, nc, tmp, itmp) < 0;
+        int64_t *id = (int64_t *)best; /* free again: a root's component number */
+        for (Py_ssize_t c = 0; c < nc; c++) id[ri[c]] = c;
+        for (Py_ssize_t i = 0; i < n; i++) out[order[i]] = id[parent[i]];
+        result = nc;
+        Py_END_ALLOW_THREADS
+        free(best); free(rk); free(tmp); free(ri); free(itmp);
+        if (no_memory) { PyErr_NoMemory(); goto fail; }
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError, "component_labels: a point's cell lies outside the grid");
+            goto fail;
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(result);
+fail:
+    release_args(&A);
+    return NULL;
+}
+
 /* absorb_fragments(xyz, labels, ncl, radius, z_radius, reach_range, max_scale, small, reach, out)
  * -> number of clusters after the joins.
  * xyz (n, 3) float64; labels (n,) int64 cluster ids 0..ncl-1; out (n,) int64. A cluster of fewer
@@ -455,47 +551,22 @@ fail:
     return NULL;
 }
 
-/* The work of cell_sort on plain buffers (no Python calls: it may run without the GIL): fills
- * keys, order and lohi; sets *too_far where a cell is beyond int64 (lohi is then all -1). -1 when
- * out of memory, else 0. */
-static int cell_sort_core(const double *q, Py_ssize_t n, double inv_side, double offset, int64_t dim, int64_t *keys,
-                          int64_t *order, int64_t *lohi, int *too_far_out) {
-    size_t nn = (size_t)(n > 0 ? n : 1);
-    uint64_t *ck = (uint64_t *)malloc(sizeof(uint64_t) * nn);
-    uint64_t *ck2 = (uint64_t *)malloc(sizeof(uint64_t) * nn);
-    int64_t *idx2 = (int64_t *)malloc(sizeof(int64_t) * nn);
-    if (!ck || !ck2 || !idx2) { free(ck); free(ck2); free(idx2); return -1; }
-    int too_far = 0, no_memory = 0;
-    int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
-    for (Py_ssize_t i = 0; i < n; i++) {
-        int64_t c[3];
-        for (int d = 0; d < 3; d++) {
-            double v = q[3 * i + d] * inv_side + offset;
-            if (!(v >= 0.0 && v < 9.0e18)) { too_far = 1; v = 0.0; } /* NaN, or beyond int64 */
-            c[d] = (int64_t)v;
-            if (c[d] < lo[d]) lo[d] = c[d];
-            if (c[d] > hi[d]) hi[d] = c[d];
-        }
-        keys[i] = (c[0] * dim + c[1]) * dim + c[2];
-    }
-    for (int d = 0; d < 3; d++) { lohi[d] = n ? lo[d] : 0; lohi[3 + d] = n ? hi[d] : 0; }
-    uint64_t ny = n ? (uint64_t)(hi[1] - lo[1]) + 1 : 1, nz = n ? (uint64_t)(hi[2] - lo[2]) + 1 : 1, top = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        int64_t c[3];
-        for (int d = 0; d < 3; d++) c[d] = (int64_t)(too_far ? 0.0 : q[3 * i + d] * inv_side + offset);
-        ck[i] = ((uint64_t)(c[0] - lo[0]) * ny + (uint64_t)(c[1] - lo[1])) * nz + (uint64_t)(c[2] - lo[2]);
-        if (ck[i] > top) top = ck[i];
-        order[i] = i;
-    }
-    /* LSD radix sort: as few passes of at most 13 bits as the largest relative key needs */
+/* A stable LSD radix sort of order (n,) by key (n,) (both permuted in place; tmp and itmp (n,)
+ * scratch): as few passes of at most 13 bits as the largest key needs. -1 when out of memory. */
+static int radix_sort(uint64_t *key, int64_t *order, Py_ssize_t n, uint64_t *tmp, int64_t *itmp) {
     enum { MAXBITS = 13 };
+    uint64_t top = 0;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (key[i] > top) top = key[i];
     int bits = 0;
     while (bits < 64 && (top >> bits) != 0) bits++;
     int passes = (bits + MAXBITS - 1) / MAXBITS, width = passes ? (bits + passes - 1) / passes : 0;
-    size_t *cnt = (size_t *)calloc((size_t)1 << MAXBITS, sizeof(size_t));
-    uint64_t *src = ck, *dst = ck2, mask = ((uint64_t)1 << width) - 1;
-    int64_t *isrc = order, *idst = idx2;
-    for (int p = 0; cnt && p < passes; p++) {
+    if (!passes) return 0;
+    size_t *cnt = (size_t *)malloc(sizeof(size_t) << MAXBITS);
+    if (!cnt) return -1;
+    uint64_t *src = key, *dst = tmp, mask = ((uint64_t)1 << width) - 1;
+    int64_t *isrc = order, *idst = itmp;
+    for (int p = 0; p < passes; p++) {
         int shift = p * width;
         memset(cnt, 0, sizeof(size_t) << width);
         for (Py_ssize_t i = 0; i < n; i++) cnt[(src[i] >> shift) & mask]++;
@@ -509,9 +580,49 @@ static int cell_sort_core(const double *q, Py_ssize_t n, double inv_side, double
         uint64_t *t = src; src = dst; dst = t;
         int64_t *it = isrc; isrc = idst; idst = it;
     }
-    if (isrc != order) memcpy(order, isrc, sizeof(int64_t) * (size_t)n);
-    no_memory = passes > 0 && !cnt;
+    if (isrc != order) { memcpy(order, isrc, sizeof(int64_t) * (size_t)n); memcpy(key, src, sizeof(uint64_t) * (size_t)n); }
     free(cnt);
+    return 0;
+}
+
+/* The work of cell_sort on plain buffers (no Python calls: it may run without the GIL): fills
+ * keys, order and lohi; sets *too_far where a cell is beyond int64 (lohi is then all -1). -1 when
+ * out of memory, else 0. With band (n,) (else NULL: every point in band 0), point i's cell is
+ * taken in its band's grid, of inv_sides[band[i]], and the points are sorted by band, then by key. */
+static int cell_sort_core(const double *q, Py_ssize_t n, const uint8_t *band, const double *inv_sides, double offset,
+                          int64_t dim, int64_t *keys, int64_t *order, int64_t *lohi, int *too_far_out) {
+    size_t nn = (size_t)(n > 0 ? n : 1);
+    uint64_t *ck = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+    uint64_t *ck2 = (uint64_t *)malloc(sizeof(uint64_t) * nn);
+    int64_t *idx2 = (int64_t *)malloc(sizeof(int64_t) * nn);
+    if (!ck || !ck2 || !idx2) { free(ck); free(ck2); free(idx2); return -1; }
+    int too_far = 0, no_memory = 0;
+    int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t c[3];
+        double inv_side = inv_sides[band ? band[i] : 0];
+        for (int d = 0; d < 3; d++) {
+            double v = q[3 * i + d] * inv_side + offset;
+            if (!(v >= 0.0 && v < 9.0e18)) { too_far = 1; v = 0.0; } /* NaN, or beyond int64 */
+            c[d] = (int64_t)v;
+            if (c[d] < lo[d]) lo[d] = c[d];
+            if (c[d] > hi[d]) hi[d] = c[d];
+        }
+        keys[i] = (c[0] * dim + c[1]) * dim + c[2];
+    }
+    for (int d = 0; d < 3; d++) { lohi[d] = n ? lo[d] : 0; lohi[3 + d] = n ? hi[d] : 0; }
+    /* the keys relative to the smallest cell (they order as the keys do), after the band's */
+    uint64_t nx = n ? (uint64_t)(hi[0] - lo[0]) + 1 : 1, ny = n ? (uint64_t)(hi[1] - lo[1]) + 1 : 1;
+    uint64_t nz = n ? (uint64_t)(hi[2] - lo[2]) + 1 : 1, span = nx * ny * nz;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t c[3];
+        double inv_side = inv_sides[band ? band[i] : 0];
+        for (int d = 0; d < 3; d++) c[d] = (int64_t)(too_far ? 0.0 : q[3 * i + d] * inv_side + offset);
+        ck[i] = ((uint64_t)(c[0] - lo[0]) * ny + (uint64_t)(c[1] - lo[1])) * nz + (uint64_t)(c[2] - lo[2]);
+        if (band && !too_far) ck[i] += (uint64_t)band[i] * span;
+        order[i] = i;
+    }
+    no_memory = radix_sort(ck, order, n, ck2, idx2) < 0;
     /* the keys in sorted order (ck2 is free again) */
     int64_t *sk = (int64_t *)ck2;
     for (Py_ssize_t i = 0; i < n; i++) sk[i] = keys[order[i]];
@@ -550,7 +661,7 @@ PyObject *py_cell_sort(PyObject *self, PyObject *args) {
         }
         int too_far = 0, status;
         Py_BEGIN_ALLOW_THREADS
-        status = cell_sort_core((const double *)bq->buf, n, inv_side, offset, dim, (int64_t *)bk->buf,
+        status = cell_sort_core((const double *)bq->buf, n, NULL, &inv_side, offset, dim, (int64_t *)bk->buf,
                                 (int64_t *)bo->buf, (int64_t *)bl->buf, &too_far);
         Py_END_ALLOW_THREADS
         if (status < 0) { PyErr_NoMemory(); goto fail; }
@@ -568,47 +679,58 @@ static inline double np_clip(double v, double lo, double hi) {
     return v > hi ? hi : v;
 }
 
-/* adaptive_cells(xyz, scale, rinv, max_scale, add, reach_range, inv_side, offset, dim,
- *                q, s, keys, order, lohi, starts, ends, ukeys, cscale, bound) -> m
+/* adaptive_cells(xyz, scale, rinv, max_scale, add, reach_range, edges, inv_sides, offset, dim,
+ *                q, s, t, keys, order, lohi, starts, ends, ukeys, cscale, bound, band_cells) -> m
  * What delis/segment/adaptive.py's adaptive_labels computes before its union-find, in one call,
  * with numpy's arithmetic: for xyz (n, 3) float64, q = xyz * scale (3,) per axis, rho =
- * sqrt(x * x + y * y), s = clip(rho * rinv, 1, max_scale); the cells of q as cell_sort (keys,
- * order, lohi); then, in cell order, q (n, 3) and s (n,) of the sorted points, and per cell
- * (the first m rows of starts, ends, ukeys, cscale, bound, all (n,)): its points' range, key,
- * largest s, and bound = clip((largest rho + add) / reach_range, 1, max_scale). m = the number
- * of cells (-1 with lohi all -1 where a cell is beyond int64: the rest is then not written). */
+ * sqrt(x * x + y * y), t = rho * rinv, s = clip(t, 1, max_scale); a point's band is the number of
+ * edges (ascending, (nb - 1,) float64) at or below its s, and its cell is taken in the grid of its
+ * band, of inv_sides[band] ((nb,) float64), as cell_sort does; the points sorted by band, then by
+ * key (stably: keys, order, lohi as cell_sort's, lohi over every band). Then, in that order, q
+ * (n, 3), s (n,) and t (n,) of the sorted points, and per cell (the first m rows of starts, ends,
+ * ukeys, cscale, bound, all (n,)): its points' range, key, largest s, and bound = clip((largest
+ * rho + add) / reach_range, 1, max_scale); band_cells (nb + 1,) the first cell of every band, and
+ * m. m = the number of cells (-1 with lohi all -1 where a cell is beyond int64: the rest is then
+ * not written). */
 PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
-    PyObject *o[15];
-    double rinv, max_scale, add, reach_range, inv_side, offset;
+    PyObject *o[16];
+    double rinv, max_scale, add, reach_range, offset;
     long long dim;
     args_t A = {"adaptive_cells", 0};
-    Py_buffer *b[15];
-    if (!PyArg_ParseTuple(args, "OOddddddLOOOOOOOOOO", &o[0], &o[1], &rinv, &max_scale, &add, &reach_range, &inv_side,
-                          &offset, &dim, &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11]))
+    Py_buffer *b[16];
+    if (!PyArg_ParseTuple(args, "OOddddOOdLOOOOOOOOOOOO", &o[0], &o[1], &rinv, &max_scale, &add, &reach_range, &o[2],
+                          &o[3], &offset, &dim, &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12],
+                          &o[13], &o[14], &o[15]))
         return NULL;
-    static const int type[12] = {F64, F64, F64, F64, I64, I64, I64, I64, I64, I64, F64, F64};
-    static const char *name[12] = {"xyz", "scale", "q", "s", "keys", "order", "lohi", "starts", "ends", "ukeys",
-                                   "cscale", "bound"};
-    for (int k = 0; k < 12; k++)
-        if (!(b[k] = arg(&A, o[k], type[k], k >= 2, name[k]))) goto fail;
+    static const int type[16] = {F64, F64, F64, F64, F64, F64, F64, I64, I64, I64, I64, I64, I64, F64, F64, I64};
+    static const char *name[16] = {"xyz", "scale", "edges", "inv_sides", "q", "s", "t", "keys", "order", "lohi",
+                                   "starts", "ends", "ukeys", "cscale", "bound", "band_cells"};
+    for (int k = 0; k < 16; k++)
+        if (!(b[k] = arg(&A, o[k], type[k], k >= 4, name[k]))) goto fail;
     {
-        Py_ssize_t n = b[0]->len / 24;
-        int ok = b[0]->len == n * 24 && b[1]->len == 24 && b[2]->len == n * 24 && b[6]->len == 48 && dim > 0;
-        for (int k = 3; k < 12; k++)
-            if (k != 6 && b[k]->len != n * 8) ok = 0;
+        Py_ssize_t n = b[0]->len / 24, ne = b[2]->len / 8, nb = ne + 1;
+        int ok = b[0]->len == n * 24 && b[1]->len == 24 && b[3]->len == nb * 8 && b[4]->len == n * 24 &&
+                 b[9]->len == 48 && b[15]->len == (nb + 1) * 8 && dim > 0 && nb <= 64;
+        for (int k = 5; k < 15; k++)
+            if (k != 9 && b[k]->len != n * 8) ok = 0;
+        const double *edges = (const double *)b[2]->buf, *inv_sides = (const double *)b[3]->buf;
+        for (Py_ssize_t e = 1; ok && e < ne; e++)
+            if (!(edges[e] > edges[e - 1])) ok = 0;
         if (!ok) {
-            PyErr_SetString(PyExc_ValueError, "adaptive_cells: array sizes do not agree");
+            PyErr_SetString(PyExc_ValueError, "adaptive_cells: array sizes do not agree, or the edges do not ascend");
             goto fail;
         }
         const double *xyz = (const double *)b[0]->buf, *sc = (const double *)b[1]->buf;
-        double *qs = (double *)b[2]->buf, *ss = (double *)b[3]->buf, *cscale = (double *)b[10]->buf;
-        double *bound = (double *)b[11]->buf;
-        int64_t *keys = (int64_t *)b[4]->buf, *order = (int64_t *)b[5]->buf, *lohi = (int64_t *)b[6]->buf;
-        int64_t *starts = (int64_t *)b[7]->buf, *ends = (int64_t *)b[8]->buf, *ukeys = (int64_t *)b[9]->buf;
+        double *qs = (double *)b[4]->buf, *ss = (double *)b[5]->buf, *ts = (double *)b[6]->buf;
+        double *cscale = (double *)b[13]->buf, *bound = (double *)b[14]->buf;
+        int64_t *keys = (int64_t *)b[7]->buf, *order = (int64_t *)b[8]->buf, *lohi = (int64_t *)b[9]->buf;
+        int64_t *starts = (int64_t *)b[10]->buf, *ends = (int64_t *)b[11]->buf, *ukeys = (int64_t *)b[12]->buf;
+        int64_t *band_cells = (int64_t *)b[15]->buf;
         size_t nn = (size_t)(n > 0 ? n : 1);
         double *q = (double *)malloc(sizeof(double) * 3 * nn), *rho = (double *)malloc(sizeof(double) * nn);
         double *s = (double *)malloc(sizeof(double) * nn);
-        if (!q || !rho || !s) { free(q); free(rho); free(s); PyErr_NoMemory(); goto fail; }
+        uint8_t *band = ne ? (uint8_t *)malloc(nn) : NULL;
+        if (!q || !rho || !s || (ne && !band)) { free(q); free(rho); free(s); free(band); PyErr_NoMemory(); goto fail; }
         int too_far = 0, status;
         Py_ssize_t m = 0;
         Py_BEGIN_ALLOW_THREADS
@@ -619,18 +741,28 @@ PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
             q[3 * i + 2] = p[2] * sc[2];
             rho[i] = sqrt(p[0] * p[0] + p[1] * p[1]);
             s[i] = np_clip(rho[i] * rinv, 1.0, max_scale);
+            if (ne) {
+                uint8_t k = 0;
+                while (k < ne && edges[k] <= s[i]) k++;
+                band[i] = k;
+            }
         }
-        status = cell_sort_core(q, n, inv_side, offset, dim, keys, order, lohi, &too_far);
+        status = cell_sort_core(q, n, band, inv_sides, offset, dim, keys, order, lohi, &too_far);
         if (status == 0 && !too_far) {
             /* in cell order: the points, and per cell its first point, key, largest s and (in
-             * bound, for now) largest rho */
+             * bound, for now) largest rho; a cell ends where the key or the band changes */
+            Py_ssize_t bnow = 0;
+            band_cells[0] = 0;
             for (Py_ssize_t i = 0; i < n; i++) {
                 int64_t j = order[i];
                 qs[3 * i] = q[3 * j];
                 qs[3 * i + 1] = q[3 * j + 1];
                 qs[3 * i + 2] = q[3 * j + 2];
                 ss[i] = s[j];
-                if (i == 0 || keys[i] != keys[i - 1]) {
+                ts[i] = rho[j] * rinv;
+                Py_ssize_t bj = band ? band[j] : 0;
+                while (bnow < bj) band_cells[++bnow] = m;
+                if (i == 0 || keys[i] != keys[i - 1] || (band && band[j] != band[order[i - 1]])) {
                     starts[m] = i;
                     ukeys[m] = keys[i];
                     cscale[m] = s[j];
@@ -641,13 +773,14 @@ PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
                     if (rho[j] > bound[m - 1]) bound[m - 1] = rho[j];
                 }
             }
+            while (bnow < nb) band_cells[++bnow] = m;
             for (Py_ssize_t c = 0; c < m; c++) {
                 ends[c] = c + 1 < m ? starts[c + 1] : n;
                 bound[c] = np_clip((bound[c] + add) / reach_range, 1.0, max_scale);
             }
         }
         Py_END_ALLOW_THREADS
-        free(q); free(rho); free(s);
+        free(q); free(rho); free(s); free(band);
         if (status < 0) { PyErr_NoMemory(); goto fail; }
         release_args(&A);
         return PyLong_FromSsize_t(too_far ? -1 : m);

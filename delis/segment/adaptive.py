@@ -20,6 +20,13 @@ out of reach and cells already joined) and ``kdtree`` (scipy cKDTree pairs withi
 largest reach, then the per-pair test, then connected components: the reference). In the grid,
 every cell searches forward only as far as the largest reach a point joining it can have: near
 the sensor that is the radius graph's few columns, and only the far cells search wider.
+
+The grid is coarser where the reach is longer: the points fall in bands of s (edges every 0.5, see
+:func:`_bands`), and a band whose points all have s >= k takes cells k times as wide, still cliques.
+Each band has its own union-find; the joins across a band's edge all lie in a narrow strip of
+range around it, which gets one more. The labels, numbering included, are those of one union-find
+over the finest grid (:func:`delis._native.component_labels`): on the shared object frames the
+bands take 0.8 of the time of one grid (a sixth of the points lie beyond 15 m, and took half of it).
 """
 
 from __future__ import annotations
@@ -58,33 +65,103 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
     if backend != "grid":
         raise ValueError(f"unknown backend {backend!r} (expected grid or kdtree)")
     side = 1.0 / math.sqrt(3.0) * (1.0 - 1e-9)
-    reach_cells = int(math.ceil(max_scale / side)) + 1
-    # cell indices offset by _OFFSET so that they are positive (truncation is then floor) and keys
-    # never wrap: no pass for the minimum (coordinates within +-_OFFSET/2 cells, some 45 km); the
-    # points sorted by cell key, stably, and what the union-find needs of them, in one compiled
-    # call (delis.native.reference.adaptive_cells spells it out in numpy)
-    from .._native import adaptive_cells, union_find_scaled
+    edges, widths = _bands(float(radius), float(reach_range), float(max_scale))
+    sides = side * np.array((1.0, *edges))
+    from .._native import component_labels
 
-    qo, ss = np.empty((n, 3)), np.empty(n)
-    skey, order, lohi = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(6, np.int64)
-    starts, ends, ukeys = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
-    cscale, bound = np.empty(n), np.empty(n)
-    # a point that can join one of a cell lies less than max_scale * radius further out (BEV), so
-    # its reach is at most the cell's bound
-    m = adaptive_cells(xyz, scale, 1.0 / reach_range, float(max_scale), max_scale * radius, float(reach_range),
-                       1.0 / side, float(_OFFSET), 2 * _OFFSET, qo, ss, skey, order, lohi, starts, ends, ukeys,
-                       cscale, bound)
-    if m < 0 or lohi[:3].min() < reach_cells or lohi[3:].max() >= 2 * _OFFSET - reach_cells:
-        raise ValueError("coordinates too far from the origin for the adaptive graph")
-    offs, colmin, mind2 = _offsets(2 * _OFFSET, side, max_scale, reach_cells)
+    g = _Grid(xyz, scale, radius, reach_range, max_scale, np.array(edges), sides)
     roots = np.empty(n, dtype=np.int64)
-    union_find_scaled(qo, ss, cscale[:m], bound[:m], ukeys[:m], starts[:m], ends[:m], offs, colmin, mind2,
-                      2 * _OFFSET, roots)
-    is_root = roots == np.arange(n)
-    comp = (np.cumsum(is_root) - 1)[roots]
+    for b in range(len(sides)):
+        g.union_find(b, roots)
+    pa, pb = [], []
+    for b, (e, w) in enumerate(zip(edges, widths)):
+        lo, mid, hi = g.band_points[b:b + 3]
+        if lo == mid or mid == hi:
+            continue
+        # the joins across edge e: every pair of them lies in the strip |t - e| < w, and in no
+        # other band than the two beside the edge (bands are wider than any join)
+        at = np.flatnonzero(np.abs(g.t[lo:hi] - e) < w) + lo
+        if len(at) < 2 or at[0] >= mid or at[-1] < mid:
+            continue
+        strip = _Grid(xyz.take(g.order[at], axis=0), scale, radius, reach_range, max_scale, np.zeros(0),
+                      sides[b:b + 1])
+        sroots = np.empty(len(at), dtype=np.int64)
+        strip.union_find(0, sroots)
+        join = sroots != np.arange(len(at))
+        pa.append(at[strip.order[join]])
+        pb.append(at[strip.order[sroots[join]]])
     out = np.empty(n, dtype=np.int64)
-    out[order] = comp
+    cat = (lambda v: np.concatenate(v) if v else np.zeros(0, np.int64))
+    component_labels(roots, cat(pa), cat(pb), g.q, g.order, 1.0 / side, float(_OFFSET), 2 * _OFFSET, out)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _bands(radius: float, reach_range: float, max_scale: float) -> tuple[tuple, tuple]:
+    """The edges of the reach bands, in s (ascending), and the half-width, in t = BEV range /
+    reach_range, of the strip across each edge that holds every join across it.
+
+    A band's points all have s of at least its lower edge k, so its grid's cells, of side k / sqrt(3),
+    are cliques: far from the sensor, where the points are sparse and the reach long, a cell and a
+    neighbour search cover k times as much. Edges every 0.5 in s, and at max_scale, kept where the
+    band below is wider (in t) than any join reaches (max_scale * radius / reach_range), so that a
+    join crosses one edge at most. A join (i, j) across edge e, t_i < e <= t_j, has a BEV length
+    under s_j * radius, so t_j - t_i < s_j * rho (rho = radius / reach_range), with s_j = min(t_j,
+    max_scale): both points lie within min(max_scale * rho, e * rho / (1 - rho)) of e."""
+    if max_scale <= 1:
+        return (), ()
+    rho = radius / reach_range
+    reach = max_scale * rho * (1 + 1e-6)
+    edges: list[float] = []
+    for e in [1.0 + 0.5 * k for k in range(1, int(2 * max_scale)) if 1.0 + 0.5 * k < max_scale] + [max_scale]:
+        if not edges or e - edges[-1] >= reach:
+            edges.append(e)
+    wide = [min(max_scale * rho, e * rho / (1 - rho) if rho < 1 else math.inf) * (1 + 1e-6) for e in edges]
+    return tuple(edges), tuple(wide)
+
+
+class _Grid:
+    """The points of one union-find (a scan, or a strip across a band edge) sorted by band, then
+    by cell (``adaptive_cells``): ``q``, ``t``, ``order`` per sorted point, the cells of each band."""
+
+    def __init__(self, xyz, scale, radius, reach_range, max_scale, edges, sides):
+        from .._native import adaptive_cells
+
+        n = len(xyz)
+        self.q, self.s, self.t = np.empty((n, 3)), np.empty(n), np.empty(n)
+        keys, self.order, lohi = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(6, np.int64)
+        self.starts, self.ends, self.ukeys = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+        self.cscale, self.bound = np.empty(n), np.empty(n)
+        self.band_cells = np.empty(len(sides) + 1, np.int64)
+        # cell indices offset by _OFFSET so that they are positive (truncation is then floor) and keys
+        # never wrap: no pass for the minimum (coordinates within +-_OFFSET/2 cells, some 45 km); the
+        # points sorted by band and cell key, stably, and what the union-find needs of them, in one
+        # compiled call (delis.native.reference.adaptive_cells spells it out in numpy).
+        # A point that can join one of a cell lies less than max_scale * radius further out (BEV), so
+        # its reach is at most the cell's bound
+        m = adaptive_cells(xyz, scale, 1.0 / reach_range, float(max_scale), max_scale * radius, float(reach_range),
+                           edges, 1.0 / sides, float(_OFFSET), 2 * _OFFSET, self.q, self.s, self.t, keys, self.order,
+                           lohi, self.starts, self.ends, self.ukeys, self.cscale, self.bound, self.band_cells)
+        self.reach = [int(math.ceil(max_scale / side)) + 1 for side in sides]
+        if m < 0 or lohi[:3].min() < max(self.reach) or lohi[3:].max() >= 2 * _OFFSET - max(self.reach):
+            raise ValueError("coordinates too far from the origin for the adaptive graph")
+        self.m, self.sides, self.max_scale = m, sides, max_scale
+        self.band_points = np.append(self.starts[:m], n)[self.band_cells]
+
+    def union_find(self, b: int, roots: np.ndarray) -> None:
+        """Band b's union-find: roots (n,) gets, for its points, the sorted point of their root."""
+        from .._native import union_find_scaled
+
+        c0, c1 = self.band_cells[b], self.band_cells[b + 1]
+        if c0 == c1:
+            return
+        p0, p1 = self.band_points[b], self.band_points[b + 1]
+        offs, colmin, mind2 = _offsets(2 * _OFFSET, float(self.sides[b]), self.max_scale, self.reach[b])
+        part = roots[p0:p1]
+        union_find_scaled(self.q[p0:p1], self.s[p0:p1], self.cscale[c0:c1], self.bound[c0:c1], self.ukeys[c0:c1],
+                          self.starts[c0:c1] - p0, self.ends[c0:c1] - p0, offs, colmin, mind2, 2 * _OFFSET, part)
+        if p0:
+            part += p0
 
 
 def _kdtree_components(q: np.ndarray, s: np.ndarray, max_scale: float) -> np.ndarray:

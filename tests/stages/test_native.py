@@ -106,43 +106,96 @@ def test_cell_sort_is_numpys_stable_argsort():
         assert np.array_equal(keys, want[0]) and np.array_equal(order, want[1]) and np.array_equal(lohi, want[2])
 
 
-def _adaptive_cells(xyz, geo):
-    from delis.segment.adaptive import _OFFSET
+def _adaptive_cells(xyz, geo, banded=False):
+    from delis.segment.adaptive import _OFFSET, _bands
 
     r, zr, reach, ms = geo
     n, side = len(xyz), 1 / np.sqrt(3) * (1 - 1e-9)
-    out = {"q": np.empty((n, 3)), "s": np.empty(n), "keys": np.empty(n, np.int64), "order": np.empty(n, np.int64),
-           "lohi": np.empty(6, np.int64), "starts": np.empty(n, np.int64), "ends": np.empty(n, np.int64),
-           "ukeys": np.empty(n, np.int64), "cscale": np.empty(n), "bound": np.empty(n)}
-    m = _native.adaptive_cells(xyz, 1.0 / np.array([r, r, zr]), 1.0 / reach, ms, ms * r, reach, 1 / side,
+    edges = np.array(_bands(r, reach, ms)[0] if banded else ())
+    inv_sides = 1.0 / (side * np.r_[1.0, edges])
+    out = {"q": np.empty((n, 3)), "s": np.empty(n), "t": np.empty(n), "keys": np.empty(n, np.int64),
+           "order": np.empty(n, np.int64), "lohi": np.empty(6, np.int64), "starts": np.empty(n, np.int64),
+           "ends": np.empty(n, np.int64), "ukeys": np.empty(n, np.int64), "cscale": np.empty(n), "bound": np.empty(n),
+           "band_cells": np.empty(len(edges) + 2, np.int64)}
+    m = _native.adaptive_cells(xyz, 1.0 / np.array([r, r, zr]), 1.0 / reach, ms, ms * r, reach, edges, inv_sides,
                                float(_OFFSET), 2 * _OFFSET, *out.values())
-    want = ref.adaptive_cells(xyz, r, zr, reach, ms, 1 / side, float(_OFFSET), 2 * _OFFSET)
+    want = ref.adaptive_cells(xyz, r, zr, reach, ms, 1 / side, float(_OFFSET), 2 * _OFFSET, edges, inv_sides)
     return m, out, want
 
 
-@pytest.mark.realdata
-def test_adaptive_cells_are_numpys_to_the_bit(object_root):
-    """The scaled points, reaches and cells the union-find gets: numpy's, on real scans (ground
-    removed, as the segmenter sees them) and on clumps, a point alone, points on cell borders."""
+def _segmenter_inputs(object_root, every=6):
+    """Every ``every``-th scan of the object root, ground removed, as the segmenter sees it."""
     from delis.ground import ground_mask
     from delis.io.readers import open_input
     from delis.pipeline import PipelineConfig
 
     cfg = PipelineConfig()
+    ds = open_input(str(object_root))
+    for i in range(0, len(ds), max(1, len(ds) // every)):
+        p = ds[i].points
+        yield np.ascontiguousarray(p[~ground_mask(p, cfg.ground), :3], dtype=np.float64)
+
+
+@pytest.mark.realdata
+def test_adaptive_cells_are_numpys_to_the_bit(object_root):
+    """The scaled points, reaches and cells the union-finds get: numpy's, in one grid and in the
+    grids of the reach bands, on real scans (ground removed, as the segmenter sees them) and on
+    clumps, a point alone, points on cell borders."""
+    from delis.pipeline import PipelineConfig
+
+    cfg = PipelineConfig()
     geo = (cfg.segment.adaptive_radius, cfg.segment.adaptive_z_radius, cfg.segment.adaptive_reach_range,
            cfg.segment.adaptive_max_scale)
-    ds = open_input(str(object_root))
     clouds = [_clumps(0), np.zeros((1, 3)), np.round(np.random.default_rng(2).normal(0, 20, (3000, 3)), 1)]
-    for i in range(0, len(ds), max(1, len(ds) // 6)):
-        p = ds[i].points
-        clouds.append(np.ascontiguousarray(p[~ground_mask(p, cfg.ground), :3], dtype=np.float64))
+    clouds += list(_segmenter_inputs(object_root))
     for xyz in clouds:
-        for g in (geo, (0.5, 0.5, 15.0, 1.0)):
-            m, out, want = _adaptive_cells(np.ascontiguousarray(xyz, dtype=np.float64), g)
+        for g, banded in ((geo, False), (geo, True), ((0.5, 0.5, 15.0, 1.0), False), ((0.3, 0.35, 1.0, 3.0), True)):
+            m, out, want = _adaptive_cells(np.ascontiguousarray(xyz, dtype=np.float64), g, banded)
             assert m == len(want["starts"])
             for k, v in want.items():
                 got = out[k][:m] if k in ("starts", "ends", "ukeys", "cscale", "bound") else out[k]
                 assert np.array_equal(got, v), k
+
+
+def test_component_labels_number_the_components_by_their_first_cell():
+    """The forest and the pairs joined, the components numbered by the smallest fine cell key:
+    against scipy's components on random forests and pairs, and a point alone."""
+    rng = np.random.default_rng(3)
+    for n, k in ((1, 0), (50, 10), (3000, 800)):
+        q = rng.uniform(-30, 30, (n, 3))
+        # a forest whose roots point at themselves: each point's parent is an earlier point or itself
+        parent = np.array([i if rng.random() < 0.3 or i == 0 else int(rng.integers(0, i)) for i in range(n)])
+        pa, pb = rng.integers(0, n, k), rng.integers(0, n, k)
+        order = rng.permutation(n)
+        want = ref.component_labels(parent, pa, pb, q, order, 1.7, float(1 << 18), 1 << 19)
+        out = np.empty(n, np.int64)
+        got = _native.component_labels(parent.copy(), pa, pb, q, order, 1.7, float(1 << 18), 1 << 19, out)
+        assert got == want.max() + 1 and np.array_equal(out, want)
+    with pytest.raises(ValueError, match="component_labels: .* out of range"):
+        _native.component_labels(np.array([0, 5]), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((2, 3)),
+                                 np.arange(2), 1.0, 8.0, 16, np.empty(2, np.int64))
+
+
+@pytest.mark.realdata
+def test_the_reach_bands_keep_the_labels_to_the_bit(object_root, monkeypatch):
+    """The union-finds per reach band and the strips across their edges give the labels, numbering
+    included, of one union-find over the finest grid: on real scans, with the defaults and with
+    other reaches (a short reach_range, whose bands are few and whose strips are wide)."""
+    import delis.segment.adaptive as adaptive
+    from delis.pipeline import PipelineConfig
+
+    sc = PipelineConfig().segment
+    geos = [(sc.adaptive_radius, sc.adaptive_z_radius, sc.adaptive_reach_range, sc.adaptive_max_scale),
+            (0.3, 0.35, 1.0, 3.0), (0.35, 0.7, 15.0, 2.5), (0.2, 0.3, 4.0, 4.0)]
+    assert len(adaptive._bands(*geos[0][::2], geos[0][3])[0]) >= 3  # the defaults have bands
+    bands = adaptive._bands
+    for xyz in _segmenter_inputs(object_root, every=4):
+        for g in geos:
+            got = adaptive.adaptive_labels(xyz, *g)
+            monkeypatch.setattr(adaptive, "_bands", lambda *a: ((), ()))
+            want = adaptive.adaptive_labels(xyz, *g)
+            monkeypatch.setattr(adaptive, "_bands", bands)
+            assert np.array_equal(got, want), g
 
 
 def test_the_adaptive_graph_refuses_a_nan_or_far_point_as_before():
