@@ -83,8 +83,9 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
         at = np.flatnonzero(np.abs(g.t[lo:hi] - e) < w) + lo
         if len(at) < 2 or at[0] >= mid or at[-1] < mid:
             continue
+        # its points all have s > e - w: cells as wide as that are cliques
         strip = _Grid(xyz.take(g.order[at], axis=0), scale, radius, reach_range, max_scale, np.zeros(0),
-                      sides[b:b + 1])
+                      side * np.array([max(1.0, (e - w) * (1.0 - 1e-6))]))
         sroots = np.empty(len(at), dtype=np.int64)
         strip.union_find(0, sroots)
         join = sroots != np.arange(len(at))
