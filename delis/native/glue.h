@@ -36,6 +36,13 @@
 /* the dtypes a kernel argument can have */
 enum { F64 = 'd', F32 = 'f', I64 = 'q', U8 = 'B' /* uint8 or bool */ };
 
+/* PREFETCH(p): ask for the cache line of p ahead of a random read (GCC and clang; else nothing). */
+#if defined(__GNUC__)
+#define PREFETCH(p) __builtin_prefetch(p)
+#else
+#define PREFETCH(p) ((void)0)
+#endif
+
 #define GLUE_MAX_ARGS 16
 
 /* The buffers of one call: arg() adds one, release_args() lets them all go. */

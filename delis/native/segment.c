@@ -755,6 +755,13 @@ PyObject *py_adaptive_cells(PyObject *self, PyObject *args) {
             band_cells[0] = 0;
             for (Py_ssize_t i = 0; i < n; i++) {
                 int64_t j = order[i];
+                if (i + 16 < n) { /* the gather is random: ask for the rows ahead */
+                    int64_t f = order[i + 16];
+                    PREFETCH(q + 3 * f);
+                    PREFETCH(s + f);
+                    PREFETCH(rho + f);
+                    if (band) PREFETCH(band + f);
+                }
                 qs[3 * i] = q[3 * j];
                 qs[3 * i + 1] = q[3 * j + 1];
                 qs[3 * i + 2] = q[3 * j + 2];
