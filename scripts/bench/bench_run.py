@@ -1,12 +1,13 @@
 """Benchmark `delis run` per real scan: reading the .bin to written KITTI labels, on one core.
 
-    python scripts/bench/bench_run.py [INPUT ...] [--repeat N]
+    python scripts/bench/bench_run.py [INPUT ...] [--repeat N] [--cpu K]
 
 Default inputs: the real full scans with a calib in ../shared/kitti (the labelled object frames
 and the first 20 scans of the raw drive), so every scan ends in a KITTI label file. Times, per scan,
 what `delis run` does for it in a running process: read, segment, classify with the bundled
 model, write `<frame>.npz` and `<frame>.txt`; torch and BLAS are pinned to one thread, and freed
-memory stays in the process as the commands keep it (delis/heap.py). Prints
+memory stays in the process as the commands keep it (delis/heap.py); the process runs on one core
+(the last, or --cpu K; -1: not pinned). Prints
 the median, the 90th percentile and Hz as a Markdown table, plus the stages.
 """
 
@@ -22,6 +23,7 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from delis.experiments.bench import add_cpu_option, pin_cpu  # noqa: E402
 from delis.experiments.data import data_root  # noqa: E402
 from delis.experiments.report import recording  # noqa: E402
 
@@ -34,8 +36,11 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
     ap.add_argument("--no-results", action="store_true", help="write no result file")
+    add_cpu_option(ap)
     a = ap.parse_args()
-    with recording("bench_run", "delis run per scan, one core", "scripts/bench/bench_run.py", str(data_root()), sys.argv[1:],
+    pinned = pin_cpu(a.cpu)
+    with recording("bench_run", "delis run per scan, one core", "scripts/bench/bench_run.py",
+                   str(data_root()) + (f"; {pinned}" if pinned else ""), sys.argv[1:],
                    folder=False if a.no_results else a.results) as rec:
 
         from delis.heap import keep_freed_memory

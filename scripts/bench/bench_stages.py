@@ -1,11 +1,12 @@
 """Per-stage time of `delis run` on the shared object frames, beside the physical floor, for one
 or more checkouts side by side (one thread).
 
-    python scripts/bench/bench_stages.py [--checkout PATH ...] [--repeat N] [--rounds R] [--results DIR | --no-results]
+    python scripts/bench/bench_stages.py [--checkout PATH ...] [--repeat N] [--rounds R] [--cpu K] [--results DIR | --no-results]
 
 Each checkout (default: this one) is timed in its own subprocess (``python -c`` run in the checkout,
-which puts it first on the import path), the checkouts taking turns for R rounds so that a machine shared with other
-work slows them alike; every round reads each frame, runs the stages N times and keeps each
+which puts it first on the import path), the checkouts taking turns for R rounds so that a machine
+shared with other work slows them alike, all on one core (the last, or --cpu K; -1: not pinned);
+every round reads each frame, runs the stages N times and keeps each
 stage's fastest run per frame. Stages: read (the .bin), and the pipeline's own timings (finite,
 ground, crop, segment, clusters, context), then classify (bundled model) and write (npz + KITTI
 .txt), as ``delis run`` does them. The floor, measured in the same subprocess: reading the file
@@ -21,6 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from delis.experiments.bench import add_cpu_option, pin_cpu
 from delis.experiments.bench.stages import run_one, stage_table
 from delis.experiments.data import data_root
 from delis.experiments.report import recording
@@ -35,7 +37,9 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
     ap.add_argument("--no-results", action="store_true", help="write no result file")
+    add_cpu_option(ap)
     a = ap.parse_args()
+    pinned = pin_cpu(a.cpu)  # the checkouts' processes inherit the core
     frames = data_root() / "object" / "training"  # $DELIS_DATA, else ../shared/kitti beside the repository
     checkouts = [c.resolve() for c in (a.checkout or [ROOT])]
     runs = {c: [] for c in checkouts}
@@ -44,7 +48,7 @@ def main():
             runs[c].append(run_one(c, frames, a.repeat))
     names = ", ".join(str(c) for c in checkouts)
     with recording("bench_stages", "delis run per stage, beside the floor, one core", "scripts/bench/bench_stages.py",
-                   f"{frames}; checkouts {names}", sys.argv[1:], folder=False if a.no_results else a.results):
+                   f"{frames}; checkouts {names}" + (f"; {pinned}" if pinned else ""), sys.argv[1:], folder=False if a.no_results else a.results):
         print(stage_table(runs, frames, a.repeat, a.rounds))
 
 

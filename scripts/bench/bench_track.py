@@ -1,12 +1,13 @@
 """Benchmark `delis track` per real scan on one core: read, segment, classify, track, write.
 
-    python scripts/bench/bench_track.py [INPUT ...] [--odometry none|oxts|kiss-icp]
+    python scripts/bench/bench_track.py [INPUT ...] [--odometry none|oxts|kiss-icp] [--cpu K]
 
 Default inputs: tracking sequence 0000 (54 scans, sensor frame) and the raw drive 0001 (108 scans,
 oxts poses) in ../shared/kitti. Each sequence is tracked once to warm caches and lazy imports, then
 timed scan by scan in a running process, the way `delis track` does it (Detector.detect, then
 SequenceTracker.add, then the npz and KITTI .txt written; the KITTI tracking file at the end of the
-sequence is included in the last scan's time). torch and BLAS are pinned to one thread. Prints the
+sequence is included in the last scan's time). torch and BLAS are pinned to one thread, the process
+to one core (the last, or --cpu K; -1: not pinned). Prints the
 median, the 90th percentile and Hz as a Markdown table, and the tracking step alone.
 """
 
@@ -23,6 +24,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from delis.experiments.bench import add_cpu_option, pin_cpu  # noqa: E402
 from delis.experiments.data import data_root  # noqa: E402
 
 SHARED = data_root()  # $DELIS_DATA, else ../shared/kitti beside the repository
@@ -33,7 +35,11 @@ def main(argv=None) -> int:
     ap.add_argument("inputs", nargs="*")
     ap.add_argument("--odometry", choices=["auto", "none", "kiss-icp"], default="auto")
     ap.add_argument("--max-scans", type=int, default=0, help="at most this many scans per input (0 = all)")
+    add_cpu_option(ap)
     a = ap.parse_args(argv)
+    pinned = pin_cpu(a.cpu)
+    if pinned:
+        print(f"({pinned})")
 
     from delis.api import Detector
     from delis.heap import keep_freed_memory

@@ -390,3 +390,17 @@ def test_tracking_sequences_and_every_semantic_sequence_are_folds_of_their_own_p
     assert len(keys) == len(set(keys))
     scan = tracking[0].dataset[tracking[0].index]
     assert len(scan.extra["gt_track_ids"]) == sum(o.type != "DontCare" for o in scan.objects)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this system")
+def test_the_benchmarks_pin_themselves_to_one_core():
+    from delis.experiments.bench import pin_cpu
+
+    allowed = os.sched_getaffinity(0)
+    try:
+        assert pin_cpu(-1) == "" and os.sched_getaffinity(0) == allowed
+        assert pin_cpu(None) == f"pinned to core {max(allowed)}" and os.sched_getaffinity(0) == {max(allowed)}
+        with pytest.raises(SystemExit, match="may run on cores"):
+            pin_cpu(10_000)
+    finally:
+        os.sched_setaffinity(0, allowed)
