@@ -236,6 +236,8 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                 cend++;
             }
             int64_t run_at = (run_id / dim - xmin) * ny + run_id % dim - ymin;
+            int64_t run_root = -1;
+            int run_stale = 1; /* a join in the run since run_root was found */
             for (Py_ssize_t g = 0; g < ncol && colmin[g] < run_bound2; g++) {
                 int64_t off = offs[3 * g], dz_lo = offs[3 * g + 1], dz_hi = offs[3 * g + 2];
                 int64_t at = run_at + col_at[g];
@@ -245,6 +247,21 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                 int64_t c2 = seek(ukeys, m, cursor[g], ukeys[c] + off + dz_lo);
                 cursor[g] = c2;
                 if (c2 >= m || ukeys[c2] > ukeys[cend - 1] + off + dz_hi) continue;
+                /* a run that is one component already, beside a column whose cells within its z
+                 * span are all in it too: nothing to join there (near the sensor, most root tests
+                 * found the pair joined) */
+                if (run_stale) { /* the run's one root, or -1: its cells are not one component yet */
+                    run_root = find(parent, starts[c]);
+                    for (Py_ssize_t cc = c + 1; cc < cend && run_root >= 0; cc++)
+                        if (find(parent, starts[cc]) != run_root) run_root = -1;
+                    run_stale = 0;
+                }
+                if (run_root >= 0) {
+                    int same = 1;
+                    for (int64_t q = c2; same && q < m && ukeys[q] <= ukeys[cend - 1] + off + dz_hi; q++)
+                        same = find(parent, starts[q]) == run_root;
+                    if (same) continue;
+                }
                 int64_t first = c2; /* the first candidate of the current cell: moves on up the run */
                 for (Py_ssize_t cc = c; cc < cend; cc++) {
                     if (!(colmin[g] < bound[cc] * bound[cc])) continue;
@@ -279,6 +296,7 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                             }
                         }
                         if (hit) {
+                            run_stale = 1;
                             if (ra < rb) parent[rb] = ra; else { parent[ra] = rb; ra = rb; }
                         }
                     }
