@@ -320,7 +320,8 @@ fail:
 
 /* component_labels(parent, pa, pb, q, order, inv_side, offset, dim, out) -> the number of components
  * The components of the adaptive graph from its pieces (delis/segment/adaptive.py): parent (n,)
- * int64 a union-find forest over the sorted points (each band's union-find; it is changed), pa, pb
+ * int64 a union-find forest over the sorted points, every parent at or before its point (each band's
+ * union-find, which roots a set at its smallest point; it is changed), pa, pb
  * (k,) int64 pairs of sorted points that join too (found in the strips across the bands' edges);
  * q (n, 3) float64 the sorted scaled points and order (n,) int64 the input point of each. out (n,)
  * int64 gets every input point's component, the components numbered by the smallest key, among
@@ -347,12 +348,15 @@ PyObject *py_component_labels(PyObject *self, PyObject *args) {
         const double *q = (const double *)bq->buf;
         Py_ssize_t n = bpar->len / 8, k = bpa->len / 8;
         int ok = bpb->len == k * 8 && bq->len == n * 24 && bo->len == n * 8 && bout->len == n * 8 && dim > 0;
+        /* a parent never after its point (the union-finds root a set at its smallest point): no
+         * cycle, so every find ends */
         for (Py_ssize_t i = 0; ok && i < n; i++)
-            if (parent[i] < 0 || parent[i] >= n || order[i] < 0 || order[i] >= n) ok = 0;
+            if (parent[i] < 0 || parent[i] > i || order[i] < 0 || order[i] >= n) ok = 0;
         for (Py_ssize_t i = 0; ok && i < k; i++)
             if (pa[i] < 0 || pa[i] >= n || pb[i] < 0 || pb[i] >= n) ok = 0;
         if (!ok) {
-            PyErr_SetString(PyExc_ValueError, "component_labels: array sizes do not agree, or an index is out of range");
+            PyErr_SetString(PyExc_ValueError, "component_labels: array sizes do not agree, an index is out of "
+                                              "range, or a parent comes after its point");
             goto fail;
         }
         size_t nn = (size_t)(n > 0 ? n : 1);
@@ -598,7 +602,10 @@ static int radix_sort(uint64_t *key, int64_t *order, Py_ssize_t n, uint64_t *tmp
         uint64_t *t = src; src = dst; dst = t;
         int64_t *it = isrc; isrc = idst; idst = it;
     }
-    if (isrc != order) { memcpy(order, isrc, sizeof(int64_t) * (size_t)n); memcpy(key, src, sizeof(uint64_t) * (size_t)n); }
+    if (isrc != order) { /* an odd number of passes: the result is in the scratch */
+        memcpy(order, isrc, sizeof(int64_t) * (size_t)n);
+        memcpy(key, src, sizeof(uint64_t) * (size_t)n);
+    }
     free(cnt);
     return 0;
 }
