@@ -459,8 +459,8 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
         int64_t *counts = (int64_t *)calloc((size_t)(ncl > 0 ? ncl : 1), sizeof(int64_t));
         if (!counts) { PyErr_NoMemory(); goto fail; }
         for (Py_ssize_t i = 0; i < n; i++) counts[lab[i]]++;
-        Py_ssize_t n_small = 0;
-        for (Py_ssize_t i = 0; i < n; i++) n_small += counts[lab[i]] < small;
+        Py_ssize_t n_small = 0; /* clusters with points, fewer than small */
+        for (Py_ssize_t c = 0; c < ncl; c++) n_small += counts[c] > 0 && counts[c] < small;
         if (n == 0 || n_small == 0 || ncl < 2) {
             for (Py_ssize_t i = 0; i < n; i++) out[i] = lab[i];
             free(counts);
@@ -483,7 +483,8 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
             if (fx * fy <= (double)limit) { nx = (Py_ssize_t)fx; ny = (Py_ssize_t)fy; break; }
             h *= 2;
         }
-        int64_t *cstart = (int64_t *)calloc((size_t)(nx * ny + 1), sizeof(int64_t));
+        /* a counting sort by cell: cell c's points are order[cstart[c] .. cstart[c + 1]) */
+        int64_t *cstart = (int64_t *)calloc((size_t)(nx * ny + 2), sizeof(int64_t));
         int64_t *cell = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
         int64_t *order = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
         double *q = (double *)malloc(sizeof(double) * 4 * (size_t)n); /* scaled x y z, s */
@@ -503,15 +504,13 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
             if (cx >= nx) cx = nx - 1;
             if (cy >= ny) cy = ny - 1;
             cell[i] = cx * ny + cy;
-            cstart[cell[i] + 1]++;
+            cstart[cell[i] + 2]++;
             double s = sqrt(p[0] * p[0] + p[1] * p[1]) / reach_range;
             q[4 * i] = p[0] * ir; q[4 * i + 1] = p[1] * ir; q[4 * i + 2] = p[2] * iz;
             q[4 * i + 3] = s < 1.0 ? 1.0 : (s > max_scale ? max_scale : s);
         }
-        for (Py_ssize_t c = 0; c < nx * ny; c++) cstart[c + 1] += cstart[c];
-        for (Py_ssize_t i = 0; i < n; i++) order[cstart[cell[i]]++] = i; /* cstart[c] now ends cell c */
-        for (Py_ssize_t c = nx * ny; c > 0; c--) cstart[c] = cstart[c - 1];
-        cstart[0] = 0;
+        for (Py_ssize_t c = 2; c < nx * ny + 2; c++) cstart[c] += cstart[c - 1]; /* cstart[c + 1]: where c starts */
+        for (Py_ssize_t i = 0; i < n; i++) order[cstart[cell[i] + 1]++] = i; /* ... and then where it ends */
         for (Py_ssize_t c = 0; c < ncl; c++) { best_j[c] = -1; best_d[c] = INFINITY; }
         for (Py_ssize_t i = 0; i < n; i++) {
             int64_t li = lab[i];
