@@ -113,7 +113,7 @@ static inline void column_dxdy(int64_t off, int64_t dim, int64_t *dx, int64_t *d
     *dy = o - *dx * dim;
 }
 
-/* union_find_scaled(pts, scale, cscale, bound, ukeys, starts, ends, offs, colmin, mind2, dim, parent)
+/* union_find_scaled(pts, scale, cscale, bound, ukeys, starts, ends, offs, colmin, mind2, dim, parent[, groups])
  * The radius graph with a reach per point: points i, j join when |p_i - p_j|^2 < max(s_i, s_j)^2.
  * pts (n, 3) float64 sorted by cell, in units where the smallest reach is 1 (cells of side
  * just under 1/sqrt(3) are cliques); scale (n,) the reach s_i >= 1 of every point; cscale (m,)
@@ -125,21 +125,26 @@ static inline void column_dxdy(int64_t off, int64_t dim, int64_t *dx, int64_t *d
  * (w-1)/2; dim: the keys are (cx * dim + cy) * dim + cz, so a key / dim is the cell's xy-column.
  * Each cell searches the columns within its bound (near the sensor, where the reach is small and
  * the cells are many, the radius graph's few columns); a cell pair out of reach of both cells, or
- * already sharing a root, is not searched. */
+ * already sharing a root, is not searched. groups (n,) int64 >= 0, optional: joins known beforehand,
+ * every two points of one group joined first (a strip across a band edge, whose points the bands'
+ * union-finds joined in part). */
 PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
     PyObject *o_pts, *o_sc, *o_csc, *o_bd, *o_keys, *o_starts, *o_ends, *o_offs, *o_cm, *o_md, *o_parent;
     Py_buffer *bp, *bsc, *bcs, *bbd, *bk, *bs, *be, *bo, *bcm, *bm, *bpar;
     args_t A = {"union_find_scaled", 0};
     long long dim;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLO", &o_pts, &o_sc, &o_csc, &o_bd, &o_keys, &o_starts, &o_ends, &o_offs,
-                          &o_cm, &o_md, &dim, &o_parent))
+    PyObject *o_grp = Py_None;
+    Py_buffer *bg = NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLO|O", &o_pts, &o_sc, &o_csc, &o_bd, &o_keys, &o_starts, &o_ends, &o_offs,
+                          &o_cm, &o_md, &dim, &o_parent, &o_grp))
         return NULL;
     if (!(bp = arg(&A, o_pts, F64, 0, "pts")) || !(bsc = arg(&A, o_sc, F64, 0, "scale")) ||
         !(bcs = arg(&A, o_csc, F64, 0, "cscale")) || !(bbd = arg(&A, o_bd, F64, 0, "bound")) ||
         !(bk = arg(&A, o_keys, I64, 0, "ukeys")) ||
         !(bs = arg(&A, o_starts, I64, 0, "starts")) || !(be = arg(&A, o_ends, I64, 0, "ends")) ||
         !(bo = arg(&A, o_offs, I64, 0, "offs")) || !(bcm = arg(&A, o_cm, F64, 0, "colmin")) ||
-        !(bm = arg(&A, o_md, F64, 0, "mind2")) || !(bpar = arg(&A, o_parent, I64, 1, "parent")))
+        !(bm = arg(&A, o_md, F64, 0, "mind2")) || !(bpar = arg(&A, o_parent, I64, 1, "parent")) ||
+        (o_grp != Py_None && !(bg = arg(&A, o_grp, I64, 0, "groups"))))
         goto fail;
     {
         const double *pts = (const double *)bp->buf;
@@ -158,7 +163,7 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
         if (bp->len != n * 24 || bsc->len != n * 8 || bcs->len != m * 8 || bbd->len != m * 8 ||
             bs->len != m * 8 ||
             be->len != m * 8 || bcm->len != ncol * 8 ||
-            (ncol > 0 && (bm->len != ncol * w * 8 || w % 2 != 1))) {
+            (ncol > 0 && (bm->len != ncol * w * 8 || w % 2 != 1)) || (bg && bg->len != n * 8)) {
             PyErr_SetString(PyExc_ValueError, "union_find_scaled: array sizes do not agree");
             goto fail;
         }
@@ -172,11 +177,29 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                 PyErr_SetString(PyExc_ValueError, "union_find_scaled: offsets outside the table or unsorted");
                 goto fail;
             }
+        /* groups: the joins known beforehand (a strip's points that a band's union-find already
+         * joined): a hash of group -> its first point */
+        const int64_t *grp = bg ? (const int64_t *)bg->buf : NULL;
+        size_t hs = 16;
+        int hbits = 4;
+        while (grp && hs < 2 * (size_t)n) { hs <<= 1; hbits++; }
+        for (Py_ssize_t i = 0; grp && i < n; i++)
+            if (grp[i] < 0) {
+                PyErr_SetString(PyExc_ValueError, "union_find_scaled: a group is negative");
+                goto fail;
+            }
+        int64_t *hk = grp ? (int64_t *)malloc(sizeof(int64_t) * hs) : NULL;
+        int64_t *hv = grp ? (int64_t *)malloc(sizeof(int64_t) * hs) : NULL;
+        if (grp && (!hk || !hv)) { free(hk); free(hv); PyErr_NoMemory(); goto fail; }
         int64_t *cursor = (int64_t *)calloc(ncol > 0 ? ncol : 1, sizeof(int64_t));
         int64_t *col_at = (int64_t *)malloc(sizeof(int64_t) * (size_t)(ncol > 0 ? ncol : 1));
         double *box = (double *)malloc(sizeof(double) * 6 * (size_t)(m > 0 ? m : 1)); /* per cell: lo, hi */
         uint8_t *occ = NULL;
-        if (!cursor || !col_at || !box) { free(cursor); free(col_at); free(box); PyErr_NoMemory(); goto fail; }
+        if (!cursor || !col_at || !box) {
+            free(cursor); free(col_at); free(box); free(hk); free(hv);
+            PyErr_NoMemory();
+            goto fail;
+        }
         /* Which xy-columns hold a cell: one bit each over the scan's xy extent and the reach around
          * it, so that an empty neighbour column costs a bit test, not a cursor's walk. Column g's
          * key offset is (dx * dim + dy) * dim with |dx|, |dy| far below dim / 2. */
@@ -199,7 +222,7 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
         int64_t ny = ymax - ymin + 1, cells = (xmax - xmin + 1) * ny;
         if (cells <= ((int64_t)1 << 28)) { /* 32 MB at most (a scan of 160 x 160 m takes 100 kB); else no bitmap */
             occ = (uint8_t *)calloc((size_t)(cells / 8 + 1), 1);
-            if (!occ) { free(cursor); free(col_at); free(box); PyErr_NoMemory(); goto fail; }
+            if (!occ) { free(cursor); free(col_at); free(box); free(hk); free(hv); PyErr_NoMemory(); goto fail; }
             for (Py_ssize_t c = 0; c < m; c++) {
                 int64_t at = (ukeys[c] / dim / dim - xmin) * ny + (ukeys[c] / dim) % dim - ymin;
                 occ[at >> 3] |= (uint8_t)(1u << (at & 7));
@@ -221,6 +244,17 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
                     if (v < bx[d]) bx[d] = v;
                     if (v > bx[3 + d]) bx[3 + d] = v;
                 }
+            }
+        }
+        if (grp) {
+            for (size_t h = 0; h < hs; h++) hk[h] = -1;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                int64_t gi = grp[i];
+                size_t h = (size_t)(((uint64_t)gi * 0x9E3779B97F4A7C15ull) >> (64 - hbits)); /* Fibonacci hashing */
+                while (hk[h] != -1 && hk[h] != gi) h = (h + 1) & (hs - 1);
+                if (hk[h] == -1) { hk[h] = gi; hv[h] = i; continue; }
+                int64_t ra = find(parent, hv[h]), rb = find(parent, i);
+                if (ra < rb) parent[rb] = ra; else if (rb < ra) parent[ra] = rb;
             }
         }
         /* The cells come in xy-columns (runs of one key / dim, by z): every cell of a run has the same
@@ -309,6 +343,8 @@ PyObject *py_union_find_scaled(PyObject *self, PyObject *args) {
         free(cursor);
         free(col_at);
         free(box);
+        free(hk);
+        free(hv);
         free(occ);
     }
     release_args(&A);

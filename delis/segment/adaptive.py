@@ -87,7 +87,8 @@ def adaptive_labels(xyz: np.ndarray, radius: float, z_radius: float, reach_range
         strip = _Grid(xyz.take(g.order[at], axis=0), scale, radius, reach_range, max_scale, np.zeros(0),
                       side * np.array([max(1.0, (e - w) * (1.0 - 1e-6))]))
         sroots = np.empty(len(at), dtype=np.int64)
-        strip.union_find(0, sroots)
+        # seeded with what the bands joined already: the strip's search skips those pairs
+        strip.union_find(0, sroots, roots[at[strip.order]])
         join = sroots != np.arange(len(at))
         pa.append(at[strip.order[join]])
         pb.append(at[strip.order[sroots[join]]])
@@ -149,8 +150,9 @@ class _Grid:
         self.m, self.sides, self.max_scale = m, sides, max_scale
         self.band_points = np.append(self.starts[:m], n)[self.band_cells]
 
-    def union_find(self, b: int, roots: np.ndarray) -> None:
-        """Band b's union-find: roots (n,) gets, for its points, the sorted point of their root."""
+    def union_find(self, b: int, roots: np.ndarray, groups: np.ndarray | None = None) -> None:
+        """Band b's union-find: roots (n,) gets, for its points, the sorted point of their root
+        (``groups``: per sorted point of the band, joins known beforehand, see union_find_scaled)."""
         from .._native import union_find_scaled
 
         c0, c1 = self.band_cells[b], self.band_cells[b + 1]
@@ -160,7 +162,8 @@ class _Grid:
         offs, colmin, mind2 = _offsets(2 * _OFFSET, float(self.sides[b]), self.max_scale, self.reach[b])
         part = roots[p0:p1]
         union_find_scaled(self.q[p0:p1], self.s[p0:p1], self.cscale[c0:c1], self.bound[c0:c1], self.ukeys[c0:c1],
-                          self.starts[c0:c1] - p0, self.ends[c0:c1] - p0, offs, colmin, mind2, 2 * _OFFSET, part)
+                          self.starts[c0:c1] - p0, self.ends[c0:c1] - p0, offs, colmin, mind2, 2 * _OFFSET, part,
+                          groups)
         if p0:
             part += p0
 

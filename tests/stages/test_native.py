@@ -62,6 +62,39 @@ def test_union_find_scaled_is_the_adaptive_graph_over_kilometres():
             assert same_partition(adaptive_labels(pts, *args), ref.adaptive_components(pts, *args))
 
 
+def test_union_find_scaled_joins_the_groups_it_is_given_first():
+    """groups: the adaptive graph's components with every group joined too (against scipy's
+    components of the graph's pairs and the groups' chains); negative groups are refused."""
+    import math
+
+    from delis.segment.adaptive import _Grid
+
+    rng = np.random.default_rng(9)
+    pts = _clumps(4, 30, 30.0, 0.05, 2000)
+    r, zr, reach, ms = 0.3, 0.35, 10.0, 3.0
+    n, side = len(pts), 1 / math.sqrt(3) * (1 - 1e-9)
+    groups = rng.integers(0, 150, n) * 1000 + 7  # sparse ids, some groups spanning clumps
+    g = _Grid(np.ascontiguousarray(pts), 1.0 / np.array([r, r, zr]), r, reach, ms, np.zeros(0), np.array([side]))
+    roots = np.empty(n, np.int64)
+    g.union_find(0, roots, np.ascontiguousarray(groups[g.order]))
+    got = np.empty(n, np.int64)
+    got[g.order] = g.order[roots]
+    q = pts / np.array([r, r, zr])
+    s = np.clip(np.hypot(pts[:, 0], pts[:, 1]) / reach, 1, ms)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(q).query_pairs(ms, output_type="ndarray")
+    d2 = ((q[pairs[:, 0]] - q[pairs[:, 1]]) ** 2).sum(1)
+    pairs = pairs[d2 < np.maximum(s[pairs[:, 0]], s[pairs[:, 1]]) ** 2]
+    o = np.argsort(groups, kind="stable")
+    chain = np.c_[o[:-1], o[1:]][groups[o[:-1]] == groups[o[1:]]]
+    want = ref._components(n, np.concatenate([pairs, chain]))
+    assert same_partition(got, want)
+    assert len(set(got.tolist())) < len(set(ref.adaptive_components(pts, r, zr, reach, ms).tolist()))
+    with pytest.raises(ValueError, match="union_find_scaled: a group is negative"):
+        g.union_find(0, roots, np.full(n, -1, np.int64))
+
+
 def test_union_find_scaled_refuses_unsorted_cells():
     one = np.zeros((2, 3))
     with pytest.raises(ValueError, match="union_find_scaled: cell keys"):
