@@ -213,14 +213,20 @@ def test_component_labels_number_the_components_by_their_first_cell():
 def test_the_reach_bands_keep_the_labels_to_the_bit(object_root, monkeypatch):
     """The union-finds per reach band and the strips across their edges give the labels, numbering
     included, of one union-find over the finest grid: on real scans, with the defaults and with
-    other reaches (a short reach_range, whose bands are few and whose strips are wide)."""
+    other reaches (a short reach_range, whose bands are few and whose strips are wide; the VLP-16
+    profile's, which reach 14 times)."""
     import delis.segment.adaptive as adaptive
     from delis.pipeline import PipelineConfig
 
     sc = PipelineConfig().segment
+    from delis.sensors import PROFILES, segment_defaults
+
+    vlp = segment_defaults(PROFILES["vlp16"])
     geos = [(sc.adaptive_radius, sc.adaptive_z_radius, sc.adaptive_reach_range, sc.adaptive_max_scale),
-            (0.3, 0.35, 1.0, 3.0), (0.35, 0.7, 15.0, 2.5), (0.2, 0.3, 4.0, 4.0)]
-    assert len(adaptive._bands(*geos[0][::2], geos[0][3])[0]) >= 3  # the defaults have bands
+            (0.3, 0.35, 1.0, 3.0), (0.35, 0.7, 15.0, 2.5), (0.2, 0.3, 4.0, 4.0),
+            (vlp["adaptive_radius"], vlp["adaptive_z_radius"], vlp["adaptive_reach_range"], vlp["adaptive_max_scale"])]
+    assert adaptive._bands(*geos[0][::2], geos[0][3])[0]  # the defaults have bands
+    assert len(adaptive._bands(*geos[-1][::2], geos[-1][3])[0]) == 3  # the VLP-16's: 2, 4, 8
     bands = adaptive._bands
     for xyz in _segmenter_inputs(object_root, every=4):
         for g in geos:
