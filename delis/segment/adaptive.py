@@ -21,13 +21,13 @@ largest reach, then the per-pair test, then connected components: the reference)
 every cell searches forward only as far as the largest reach a point joining it can have: near
 the sensor that is the radius graph's few columns, and only the far cells search wider.
 
-The grid is coarser where the reach is longer: the points fall in bands of s (edges at 2, 4, 8, ...
-below max_scale, see :func:`_bands`), and a band whose points all have s >= k takes cells k times
-as wide, still cliques. Each band has its own union-find; the joins across a band's edge all lie
+The grid is coarser where the reach is longer: the points fall in bands of s (edges at 1.5, 2, 4,
+8, ... below max_scale, see :func:`_bands`), and a band whose points all have s >= k takes cells k
+times as wide, still cliques. Each band has its own union-find; the joins across a band's edge all lie
 in a narrow strip of range around it, which gets one more. The labels, numbering included, are
 those of one union-find over the finest grid (:func:`delis._native.component_labels`): on the
 shared object frames the bands take about 0.8 of the time of one grid, on simulated VLP-16,
-HDL-32E and OS1-64 scans (whose profiles reach up to 14, 9.5 and 5 times) 0.25, 0.42 and 0.79.
+HDL-32E and OS1-64 scans (whose profiles reach up to 14, 9.5 and 5 times) 0.28, 0.40 and 0.78.
 """
 
 from __future__ import annotations
@@ -106,10 +106,10 @@ def _bands(radius: float, reach_range: float, max_scale: float) -> tuple[tuple, 
 
     A band's points all have s of at least its lower edge k, so its grid's cells, of side k / sqrt(3),
     are cliques: far from the sensor, where the points are sparse and the reach long, a cell and a
-    neighbour search cover k times as much. Edges at the powers of two below max_scale (2, 4, 8, ...:
-    a band's reach is at most twice its cells' clique reach), kept where the band below is wider (in
-    t) than any join reaches (max_scale * radius / reach_range), so that a join crosses one edge at
-    most. A join (i, j) across edge e, t_i < e <= t_j, has a BEV length
+    neighbour search cover k times as much. Edges at 1.5 and the powers of two below max_scale (1.5,
+    2, 4, 8, ...: a band's reach is at most twice its cells' clique reach), kept where the band below
+    is wider (in t) than any join reaches (max_scale * radius / reach_range), so that a join crosses
+    one edge at most. A join (i, j) across edge e, t_i < e <= t_j, has a BEV length
     under s_j * radius, so t_j - t_i < s_j * rho (rho = radius / reach_range), with s_j = min(t_j,
     max_scale): both points lie within min(max_scale * rho, e * rho / (1 - rho)) of e."""
     if max_scale <= 1:
@@ -117,11 +117,11 @@ def _bands(radius: float, reach_range: float, max_scale: float) -> tuple[tuple, 
     rho = radius / reach_range
     reach = max_scale * rho * (1 + 1e-6)
     edges: list[float] = []
-    e = 2.0
+    e = 1.5
     while e < max_scale:
         if not edges or e - edges[-1] >= reach:
             edges.append(e)
-        e *= 2.0
+        e = 2.0 if e == 1.5 else 2.0 * e
     wide = [min(max_scale * rho, e * rho / (1 - rho) if rho < 1 else math.inf) * (1 + 1e-6) for e in edges]
     return tuple(edges), tuple(wide)
 

@@ -226,7 +226,7 @@ def test_the_reach_bands_keep_the_labels_to_the_bit(object_root, monkeypatch):
             (0.3, 0.35, 1.0, 3.0), (0.35, 0.7, 15.0, 2.5), (0.2, 0.3, 4.0, 4.0),
             (vlp["adaptive_radius"], vlp["adaptive_z_radius"], vlp["adaptive_reach_range"], vlp["adaptive_max_scale"])]
     assert adaptive._bands(*geos[0][::2], geos[0][3])[0]  # the defaults have bands
-    assert len(adaptive._bands(*geos[-1][::2], geos[-1][3])[0]) == 3  # the VLP-16's: 2, 4, 8
+    assert len(adaptive._bands(*geos[-1][::2], geos[-1][3])[0]) == 4  # the VLP-16's: 1.5, 2, 4, 8
     bands = adaptive._bands
     for xyz in _segmenter_inputs(object_root, every=4):
         for g in geos:
