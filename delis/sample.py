@@ -75,8 +75,17 @@ def _radius(c: np.ndarray) -> np.ndarray:
 def normalize(points: np.ndarray) -> np.ndarray:
     """Centre (k, 3) points on their mean and scale them into the unit sphere. float32.
 
-    Also works on a stack (..., k, 3); computed in float32 (the mean in float64).
+    Also works on a stack (..., k, 3); computed in float32 (the mean in float64). A stack of
+    clusters (K, k, 3) goes through one compiled pass (:func:`_compiled`), the same bits.
     """
+    fast = _compiled(points, features=False)
+    if fast is not None:
+        return fast[0]
+    return normalize_numpy(points)
+
+
+def normalize_numpy(points: np.ndarray) -> np.ndarray:
+    """:func:`normalize` in numpy: the definition the compiled pass follows."""
     c = _centred(points)
     r = _radius(c)[..., None, None]
     return c / np.maximum(r, np.float32(1e-6))
@@ -107,13 +116,48 @@ def shape_features(points: np.ndarray) -> np.ndarray:
     axis (the eigenvector of the largest eigenvalue of the BEV covariance), the z extent,
     and the largest distance from the mean. Rotation about z does not change them.
     """
+    fast = _compiled(points, features=True)
+    if fast is not None:
+        return fast[1]
     return _features(_centred(points))
 
 
 def normalize_with_features(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(normalize(points), shape_features(points))`` sharing one centring pass:
     (..., k, 3) -> ((..., k, 3) float32, (..., 4) float32)."""
+    fast = _compiled(points, features=True)
+    if fast is not None:
+        return fast
+    return normalize_with_features_numpy(points)
+
+
+def normalize_with_features_numpy(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`normalize_with_features` in numpy: the definition the compiled pass follows."""
     c = _centred(points)
     r = _radius(c)
     return c / np.maximum(r, np.float32(1e-6))[..., None, None], _features(c, r)
 
+
+def _compiled(points, features: bool):
+    """(normalized, features or None) of a stack of clusters (K, k >= 1, >= 3) by the compiled
+    pass (``delis._native.centre_points``, then ``bev_extents`` for the features): numpy's
+    arithmetic in numpy's order, to the bit (tests/stages/test_native.py), some 5x as fast. None
+    for any other shape, which numpy does."""
+    p = np.asarray(points)
+    if p.ndim != 3 or p.shape[1] < 1 or p.shape[2] < 3:
+        return None
+    from ._native import bev_extents, centre_points
+
+    p = np.ascontiguousarray(p[..., :3], dtype=np.float32)
+    k, n = p.shape[:2]
+    c, norm = np.empty_like(p), np.empty_like(p)
+    r, sums = np.empty(k, np.float32), np.empty((k, 4), np.float32)
+    centre_points(p, c, norm, r, sums)
+    if not features:
+        return norm, None
+    # the principal axis in numpy, per cluster (its arctan2, cos and sin are numpy's own)
+    a, d, b = sums[:, 0] / n, sums[:, 1] / n, sums[:, 2] / n
+    theta = 0.5 * np.arctan2(2 * b, a - d)
+    ext = np.empty((k, 2), np.float32)
+    bev_extents(c, np.ascontiguousarray(np.cos(theta)), np.ascontiguousarray(np.sin(theta)), ext)
+    return norm, np.stack([ext[:, 0], ext[:, 1], sums[:, 3], r], axis=-1).astype(np.float32)

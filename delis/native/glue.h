@@ -124,5 +124,7 @@ PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
 PyObject *py_bias_relu(PyObject *self, PyObject *args);          /* net.c */
 PyObject *py_max_pool(PyObject *self, PyObject *args);           /* net.c */
 PyObject *py_shape_moments(PyObject *self, PyObject *args);      /* net.c */
+PyObject *py_centre_points(PyObject *self, PyObject *args);      /* net.c */
+PyObject *py_bev_extents(PyObject *self, PyObject *args);        /* net.c */
 
 #endif

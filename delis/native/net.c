@@ -144,3 +144,121 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* numpy's np.minimum(a, b) for float32: a where a <= b or a is NaN, else b. */
+static inline float np_minimum(float a, float b) { return (a <= b || a != a) ? a : b; }
+
+/* centre_points(p, c, norm, r, sums): p (k, n, 3) float32, C order: resampled clusters, n >= 1.
+ * numpy's steps of delis/sample.py's normalize_with_features, to the bit: m = p.mean(axis=-2,
+ * dtype=float64) (the sum over the points in their order, then / n) cast to float32; c = p - m
+ * (out, (k, n, 3)); r (k,) = sqrt(max over the points of c.c, summed x, y, z in that order); norm
+ * (k, n, 3) = c / max(r, 1e-6); and sums (k, 4) float32: the sums over the points, in their order,
+ * of c_x * c_x, c_y * c_y and c_x * c_y (np.einsum over a strided axis, one term at a time), and
+ * the z extent max(c_z) - min(c_z). */
+PyObject *py_centre_points(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_c, *o_n, *o_r, *o_s;
+    Py_buffer *bp, *bc, *bn, *br, *bs;
+    args_t A = {"centre_points", 0};
+    if (!PyArg_ParseTuple(args, "OOOOO", &o_p, &o_c, &o_n, &o_r, &o_s)) return NULL;
+    if (!(bp = arg(&A, o_p, F32, 0, "p")) || !(bc = arg(&A, o_c, F32, 1, "c")) || !(bn = arg(&A, o_n, F32, 1, "norm")) ||
+        !(br = arg(&A, o_r, F32, 1, "r")) || !(bs = arg(&A, o_s, F32, 1, "sums")))
+        goto fail;
+    {
+        if (bp->ndim != 3 || bp->shape[2] != 3 || bp->shape[1] < 1 || bc->len != bp->len || bn->len != bp->len ||
+            br->len != bp->shape[0] * 4 || bs->len != bp->shape[0] * 16) {
+            PyErr_SetString(PyExc_ValueError, "centre_points: p must be (k, n >= 1, 3), c and norm as p, r (k,), sums (k, 4)");
+            goto fail;
+        }
+        Py_ssize_t k = bp->shape[0], n = bp->shape[1];
+        const float *p = (const float *)bp->buf;
+        float *c = (float *)bc->buf, *nm = (float *)bn->buf, *r = (float *)br->buf, *sums = (float *)bs->buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t q = 0; q < k; q++) {
+            const float *pq = p + q * n * 3;
+            float *cq = c + q * n * 3, *nq = nm + q * n * 3;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                s0 += (double)pq[3 * i];
+                s1 += (double)pq[3 * i + 1];
+                s2 += (double)pq[3 * i + 2];
+            }
+            float m0 = (float)(s0 / (double)n), m1 = (float)(s1 / (double)n), m2 = (float)(s2 / (double)n);
+            float big = 0.0f, aa = 0.0f, dd = 0.0f, bb = 0.0f, zlo = 0.0f, zhi = 0.0f;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                float x = pq[3 * i] - m0, y = pq[3 * i + 1] - m1, z = pq[3 * i + 2] - m2;
+                cq[3 * i] = x;
+                cq[3 * i + 1] = y;
+                cq[3 * i + 2] = z;
+                float xx = x * x, yy = y * y, zz = z * z;
+                float dot = xx + yy;
+                dot = dot + zz;
+                big = i ? np_maximum(big, dot) : dot;
+                aa = aa + xx;
+                dd = dd + yy;
+                bb = bb + x * y;
+                zlo = i ? np_minimum(zlo, z) : z;
+                zhi = i ? np_maximum(zhi, z) : z;
+            }
+            float rq = sqrtf(big), div = np_maximum(rq, 1e-6f);
+            for (Py_ssize_t i = 0; i < 3 * n; i++) nq[i] = cq[i] / div;
+            r[q] = rq;
+            sums[4 * q] = aa;
+            sums[4 * q + 1] = dd;
+            sums[4 * q + 2] = bb;
+            sums[4 * q + 3] = zhi - zlo;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* bev_extents(c, cs, sn, out): c (k, n, 3) float32 centred clusters, cs sn (k,) float32 the cosine
+ * and sine of each one's principal BEV axis; out (k, 2) float32: the extents along the axis (x cs +
+ * y sn) and across it (y cs - x sn), max - min, numpy's float32 arithmetic (delis/sample.py). */
+PyObject *py_bev_extents(PyObject *self, PyObject *args) {
+    PyObject *o_c, *o_cs, *o_sn, *o_o;
+    Py_buffer *bc, *bcs, *bsn, *bo;
+    args_t A = {"bev_extents", 0};
+    if (!PyArg_ParseTuple(args, "OOOO", &o_c, &o_cs, &o_sn, &o_o)) return NULL;
+    if (!(bc = arg(&A, o_c, F32, 0, "c")) || !(bcs = arg(&A, o_cs, F32, 0, "cs")) ||
+        !(bsn = arg(&A, o_sn, F32, 0, "sn")) || !(bo = arg(&A, o_o, F32, 1, "out")))
+        goto fail;
+    {
+        if (bc->ndim != 3 || bc->shape[2] != 3 || bc->shape[1] < 1 || bcs->len != bc->shape[0] * 4 ||
+            bsn->len != bcs->len || bo->len != bc->shape[0] * 8) {
+            PyErr_SetString(PyExc_ValueError, "bev_extents: c must be (k, n >= 1, 3), cs and sn (k,), out (k, 2)");
+            goto fail;
+        }
+        Py_ssize_t k = bc->shape[0], n = bc->shape[1];
+        const float *c = (const float *)bc->buf, *cs = (const float *)bcs->buf, *sn = (const float *)bsn->buf;
+        float *out = (float *)bo->buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t q = 0; q < k; q++) {
+            const float *cq = c + q * n * 3;
+            float a = cs[q], s = sn[q], lo0 = 0.0f, hi0 = 0.0f, lo1 = 0.0f, hi1 = 0.0f;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                float x = cq[3 * i], y = cq[3 * i + 1];
+                float u = x * a, v = y * s;
+                float major = u + v;
+                float w = y * a, t = x * s;
+                float minor = w - t;
+                lo0 = i ? np_minimum(lo0, major) : major;
+                hi0 = i ? np_maximum(hi0, major) : major;
+                lo1 = i ? np_minimum(lo1, minor) : minor;
+                hi1 = i ? np_maximum(hi1, minor) : minor;
+            }
+            out[2 * q] = hi0 - lo0;
+            out[2 * q + 1] = hi1 - lo1;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -573,6 +573,37 @@ def test_angle_kernels_refuse_bad_arguments():
         _native.elevation_rows(x.astype(np.float64), x, 57.3, -24.9, 0.42, 64, 0.001, out, u)
 
 
+@pytest.mark.realdata
+def test_the_clusters_normalised_by_the_compiled_pass_are_numpys_to_the_bit(object_root):
+    """delis.sample's normalisation and size features, compiled (centre_points, bev_extents) and
+    in numpy: the same bits on every scan's resampled clusters, and on clusters far from the
+    origin, of one point, all at one place, or a tenth of a millimetre wide; float64 input too."""
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig, segment_scan
+    from delis.sample import (normalize, normalize_numpy, normalize_with_features,
+                              normalize_with_features_numpy, shape_features)
+
+    ds = open_input(str(object_root))
+    rng = np.random.default_rng(1)
+    stacks = [segment_scan(ds[i], PipelineConfig()).raw_points for i in range(0, len(ds), max(1, len(ds) // 8))]
+    stacks += [rng.normal(0, 3, (40, 128, 3)).astype(np.float32) + 100, np.zeros((3, 128, 3), np.float32),
+               np.ones((2, 1, 3), np.float32), (rng.normal(0, 1, (5, 7, 3)) * 1e-4).astype(np.float32),
+               rng.normal(0, 5, (6, 128, 4)), np.zeros((0, 128, 3), np.float32)]
+    for p in stacks:
+        norm, feat = normalize_with_features(p)
+        want_norm, want_feat = normalize_with_features_numpy(p)
+        assert norm.dtype == feat.dtype == np.float32
+        assert np.array_equal(norm, want_norm) and np.array_equal(feat, want_feat)
+        assert np.array_equal(normalize(p), normalize_numpy(p)) and np.array_equal(shape_features(p), want_feat)
+    assert sum(len(p) for p in stacks) > 500
+    p = np.zeros((2, 4, 3), np.float32)
+    with pytest.raises(ValueError, match="centre_points: p must be"):
+        _native.centre_points(p, np.empty((2, 3, 3), np.float32), np.empty_like(p), np.empty(2, np.float32),
+                              np.empty((2, 4), np.float32))
+    with pytest.raises(ValueError, match="bev_extents: c must be"):
+        _native.bev_extents(p, np.zeros(3, np.float32), np.zeros(2, np.float32), np.empty((2, 2), np.float32))
+
+
 def test_context_kernels_refuse_labels_beyond_the_clusters():
     from delis.context import context_features
 
