@@ -45,10 +45,13 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
     counts = counts[keep]
     idx = np.flatnonzero(labels >= 0)
     q = xyz_rows(points, idx, np.float64)  # only the clustered points
-    lv = labels[idx]
-    # float64 even when no point is clustered (np.bincount of nothing is int64)
-    cents = np.stack([np.bincount(lv, weights=q[:, d], minlength=K) for d in range(3)], 1).astype(np.float64)
-    cents /= np.maximum(counts, 1)[:, None]
+    lv = labels[idx].astype(np.int64)
+    # the means as np.bincount(lv, weights=q[:, d], minlength=K) / max(counts, 1) sum them, in one
+    # compiled pass (delis.native.reference.cluster_means)
+    from ._native import cluster_means
+
+    cents = np.empty((K, 3))
+    cluster_means(np.ascontiguousarray(q), lv, np.ascontiguousarray(counts, dtype=np.int64), cents)
     boxes = fit_boxes(q, lv, K)
     raw = np.take(q, _resample_all(lv, counts, cfg, rng, q), axis=0).astype(np.float32).reshape(K, cfg.n_points, 3)
     return Segments(

@@ -116,6 +116,7 @@ PyObject *py_lshape_scores(PyObject *self, PyObject *args);      /* boxes.c */
 PyObject *py_tree_raw(PyObject *self, PyObject *args);           /* trees.c */
 PyObject *py_lexsort_groups(PyObject *self, PyObject *args);     /* groups.c */
 PyObject *py_cluster_bounds(PyObject *self, PyObject *args);     /* groups.c */
+PyObject *py_cluster_means(PyObject *self, PyObject *args);      /* groups.c */
 PyObject *py_stream_draws(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
 PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */

@@ -207,3 +207,50 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* cluster_means(p, labels, counts, out)
+ * p (n, 3) float64; labels (n,) int64 in 0..k-1; counts (k,) int64 each cluster's points; out
+ * (k, 3) float64: each cluster's mean, numpy's np.bincount(labels, weights=p[:, d]) (the sum over
+ * its points in their order, from 0.0) / max(count, 1): the centroids of delis/clusters.py. */
+PyObject *py_cluster_means(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_l, *o_c, *o_o;
+    Py_buffer *bp, *bl, *bc, *bo;
+    args_t A = {"cluster_means", 0};
+    if (!PyArg_ParseTuple(args, "OOOO", &o_p, &o_l, &o_c, &o_o)) return NULL;
+    if (!(bp = arg(&A, o_p, F64, 0, "p")) || !(bl = arg(&A, o_l, I64, 0, "labels")) ||
+        !(bc = arg(&A, o_c, I64, 0, "counts")) || !(bo = arg(&A, o_o, F64, 1, "out")))
+        goto fail;
+    {
+        Py_ssize_t n = bl->len / 8, k = bc->len / 8;
+        if (bp->len != n * 24 || bo->len != k * 24) {
+            PyErr_SetString(PyExc_ValueError, "cluster_means: array sizes do not agree");
+            goto fail;
+        }
+        const double *p = (const double *)bp->buf;
+        const int64_t *lab = (const int64_t *)bl->buf, *cnt = (const int64_t *)bc->buf;
+        double *out = (double *)bo->buf;
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (lab[i] < 0 || lab[i] >= k) {
+                PyErr_SetString(PyExc_ValueError, "cluster_means: a label outside 0..k-1");
+                goto fail;
+            }
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t q = 0; q < 3 * k; q++) out[q] = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double *o = out + 3 * lab[i];
+            o[0] += p[3 * i];
+            o[1] += p[3 * i + 1];
+            o[2] += p[3 * i + 2];
+        }
+        for (Py_ssize_t c = 0; c < k; c++) {
+            double m = (double)(cnt[c] > 1 ? cnt[c] : 1);
+            for (int d = 0; d < 3; d++) out[3 * c + d] /= m;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

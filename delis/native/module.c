@@ -41,6 +41,7 @@ static PyMethodDef methods[] = {
      "Per-bin sums over the ground seeds of delis/ground.py's sector planes."},
     {"ground_heights", py_ground_heights, METH_VARARGS, "Ground mask from per-bin planes (delis/ground.py)."},
     {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
+    {"cluster_means", py_cluster_means, METH_VARARGS, "Per-cluster means, numpy's bincount sums (see delis/clusters.py)."},
     {"cluster_bounds", py_cluster_bounds, METH_VARARGS, "Points and coordinate bounds per cluster (see delis/segment)."},
     {"stream_draws", py_stream_draws, METH_VARARGS, "Per-group random streams of the resampling (see delis/clusters.py)."},
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/classify/shape.py)."},

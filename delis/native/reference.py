@@ -77,6 +77,13 @@ def adaptive_components(xyz: np.ndarray, radius: float, z_radius: float, reach_r
     return _components(len(xyz), pairs[d2 < sp * sp])
 
 
+def cluster_means(p: np.ndarray, labels: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(k, 3) float64 ``cluster_means``: per cluster np.bincount's sum of its points / max(count, 1)."""
+    k = len(counts)
+    sums = np.stack([np.bincount(labels, weights=p[:, d], minlength=k) for d in range(3)], 1).astype(np.float64)
+    return sums / np.maximum(counts, 1)[:, None]
+
+
 def component_labels(parent: np.ndarray, pa: np.ndarray, pb: np.ndarray, q: np.ndarray, order: np.ndarray,
                      inv_side: float, offset: float, dim: int) -> np.ndarray:
     """``component_labels``: the components of the forest ``parent`` and the pairs (pa, pb) over the

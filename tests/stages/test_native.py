@@ -604,6 +604,28 @@ def test_the_clusters_normalised_by_the_compiled_pass_are_numpys_to_the_bit(obje
         _native.bev_extents(p, np.zeros(3, np.float32), np.zeros(2, np.float32), np.empty((2, 2), np.float32))
 
 
+def test_cluster_means_are_numpys_bincount_to_the_bit():
+    """The centroids' kernel against np.bincount's sums / counts: clusters in any order, sizes from
+    one point up, an empty cluster, large offsets that round; and build_segments on float64 (N, 4)."""
+    from delis.clusters import build_segments
+    from delis.sample import SampleConfig
+
+    rng = np.random.default_rng(4)
+    for n, k in ((1, 1), (500, 7), (60000, 150)):
+        p = rng.normal(0, 10, (n, 3)) + rng.choice([0.0, 1e7], (n, 1))
+        lab = rng.integers(0, k, n)
+        counts = np.bincount(lab, minlength=k + 1)  # the last cluster has no point
+        out = np.empty((k + 1, 3))
+        _native.cluster_means(p, lab, counts, out)
+        assert np.array_equal(out, ref.cluster_means(p, lab, counts))
+    with pytest.raises(ValueError, match="cluster_means: a label outside"):
+        _native.cluster_means(np.zeros((1, 3)), np.array([3]), np.ones(2, np.int64), np.empty((2, 3)))
+    pts = np.c_[rng.normal(0, 5, (400, 3)), np.zeros(400)]
+    segs = build_segments(pts, np.repeat(np.arange(4, dtype=np.int32), 100), SampleConfig())
+    assert np.array_equal(segs.centroids, np.stack([pts[i * 100:(i + 1) * 100, :3].sum(0) / 100
+                                                    for i in range(4)]).astype(np.float32))
+
+
 def test_context_kernels_refuse_labels_beyond_the_clusters():
     from delis.context import context_features
 
