@@ -191,18 +191,33 @@ def _local_ground(gx, gy, gzv, cx, cy, cfg: ContextConfig) -> np.ndarray:
     ix = ((gx - x0) / s).astype(np.int64)
     iy = ((gy - y0) / s).astype(np.int64)
     flat = ix * ny + iy
-    cnt = np.bincount(flat, minlength=nx * ny).reshape(nx, ny).astype(np.float64)
-    sm = np.bincount(flat, weights=gzv, minlength=nx * ny).reshape(nx, ny)
-    # summed-area tables for the window sums
     w = max(1, int(round(cfg.ground_window / s)))
-    C = np.pad(cnt.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
-    S = np.pad(sm.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
     kx = np.clip(((cx - x0) / s).astype(np.int64), 0, nx - 1)
     ky = np.clip(((cy - y0) / s).astype(np.int64), 0, ny - 1)
     a0, a1 = np.clip(kx - w, 0, nx), np.clip(kx + w + 1, 0, nx)
     b0, b1 = np.clip(ky - w, 0, ny), np.clip(ky + w + 1, 0, ny)
-    n = C[a1, b1] - C[a0, b1] - C[a1, b0] + C[a0, b0]
-    t = S[a1, b1] - S[a0, b1] - S[a1, b0] + S[a0, b0]
+    # the points and heights in each window, by summed-area tables (window_sums_numpy spells them out)
+    n, t = _window_sums(flat, gzv, nx, ny, a0, a1, b0, b1)
     ok = n > 0
     res[ok] = t[ok] / n[ok]
     return res
+
+
+def _window_sums(flat, gzv, nx: int, ny: int, a0, a1, b0, b1):
+    """:func:`window_sums_numpy`, compiled (``delis._native.window_sums``): the same bits."""
+    from ._native import window_sums
+
+    n, t = np.empty(len(a0)), np.empty(len(a0))
+    i64 = [np.ascontiguousarray(a, dtype=np.int64) for a in (flat, a0, a1, b0, b1)]
+    window_sums(i64[0], np.ascontiguousarray(gzv, dtype=np.float32), int(nx), int(ny), *i64[1:], n, t)
+    return n, t
+
+
+def window_sums_numpy(flat, gzv, nx: int, ny: int, a0, a1, b0, b1):
+    """(n, t): the points and the sum of their heights gzv in each window [a0, a1) x [b0, b1) of the
+    nx x ny grid, flat the points' cells: summed-area tables of the cells' counts and sums."""
+    cnt = np.bincount(flat, minlength=nx * ny).reshape(nx, ny).astype(np.float64)
+    sm = np.bincount(flat, weights=gzv, minlength=nx * ny).reshape(nx, ny)
+    C = np.pad(cnt.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    S = np.pad(sm.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    return C[a1, b1] - C[a0, b1] - C[a1, b0] + C[a0, b0], S[a1, b1] - S[a0, b1] - S[a1, b0] + S[a0, b0]

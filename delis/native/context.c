@@ -165,3 +165,82 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* window_sums(flat, w, nx, ny, a0, a1, b0, b1, n, t)
+ * The window sums of delis/context.py's local ground, numpy's arithmetic in numpy's order: over an
+ * nx x ny grid, the counts and the sums of w (float32, as float64) of the points in each cell
+ * (flat (m,) int64 cells, np.bincount's sums in point order), each turned into a summed-area table
+ * (np.cumsum down the rows, then along them, float64, padded by a row and a column of zeros);
+ * then for window q, rows a0..a1 and columns b0..b1 (a1, b1 past the end, all (k,) int64, 0 <= a0
+ * <= a1 <= nx), n[q] = C[a1, b1] - C[a0, b1] - C[a1, b0] + C[a0, b0] and t[q] the same of the sums. */
+PyObject *py_window_sums(PyObject *self, PyObject *args) {
+    PyObject *o_f, *o_w, *o_a0, *o_a1, *o_b0, *o_b1, *o_n, *o_t;
+    Py_ssize_t nx, ny;
+    Py_buffer *bf, *bw, *ba0, *ba1, *bb0, *bb1, *bn, *bt;
+    args_t A = {"window_sums", 0};
+    if (!PyArg_ParseTuple(args, "OOnnOOOOOO", &o_f, &o_w, &nx, &ny, &o_a0, &o_a1, &o_b0, &o_b1, &o_n, &o_t))
+        return NULL;
+    if (!(bf = arg(&A, o_f, I64, 0, "flat")) || !(bw = arg(&A, o_w, F32, 0, "w")) ||
+        !(ba0 = arg(&A, o_a0, I64, 0, "a0")) || !(ba1 = arg(&A, o_a1, I64, 0, "a1")) ||
+        !(bb0 = arg(&A, o_b0, I64, 0, "b0")) || !(bb1 = arg(&A, o_b1, I64, 0, "b1")) ||
+        !(bn = arg(&A, o_n, F64, 1, "n")) || !(bt = arg(&A, o_t, F64, 1, "t")))
+        goto fail;
+    {
+        Py_ssize_t m = bf->len / 8, k = ba0->len / 8;
+        const int64_t *flat = (const int64_t *)bf->buf, *a0 = (const int64_t *)ba0->buf;
+        const int64_t *a1 = (const int64_t *)ba1->buf, *b0 = (const int64_t *)bb0->buf;
+        const int64_t *b1 = (const int64_t *)bb1->buf;
+        const float *w = (const float *)bw->buf;
+        double *n = (double *)bn->buf, *t = (double *)bt->buf;
+        int ok = bw->len == m * 4 && ba1->len == k * 8 && bb0->len == k * 8 && bb1->len == k * 8 &&
+                 bn->len == k * 8 && bt->len == k * 8 && nx > 0 && ny > 0 && nx <= (1 << 20) && ny <= (1 << 20);
+        for (Py_ssize_t i = 0; ok && i < m; i++)
+            if (flat[i] < 0 || flat[i] >= nx * ny) ok = 0;
+        for (Py_ssize_t q = 0; ok && q < k; q++)
+            if (a0[q] < 0 || a0[q] > a1[q] || a1[q] > nx || b0[q] < 0 || b0[q] > b1[q] || b1[q] > ny) ok = 0;
+        if (!ok) {
+            PyErr_SetString(PyExc_ValueError, "window_sums: array sizes do not agree, or a cell or window is "
+                                              "outside the grid");
+            goto fail;
+        }
+        Py_ssize_t W = ny + 1, cells = (nx + 1) * W;
+        double *C = (double *)calloc((size_t)cells, sizeof(double)), *S = (double *)calloc((size_t)cells, sizeof(double));
+        int64_t *cnt = (int64_t *)calloc((size_t)(nx * ny), sizeof(int64_t));
+        if (!C || !S || !cnt) { free(C); free(S); free(cnt); PyErr_NoMemory(); goto fail; }
+        Py_BEGIN_ALLOW_THREADS
+        /* the counts and sums, in the padded grid's cells (1 + i, 1 + j) */
+        {
+            for (Py_ssize_t i = 0; i < m; i++) {
+                int64_t c = flat[i];
+                cnt[c]++;
+                S[(1 + c / ny) * W + 1 + c % ny] += (double)w[i];
+            }
+            for (Py_ssize_t i = 0; i < nx; i++)
+                for (Py_ssize_t j = 0; j < ny; j++) C[(1 + i) * W + 1 + j] = (double)cnt[i * ny + j];
+            /* cumsum(0): down each column; then cumsum(1): along each row */
+            for (Py_ssize_t i = 2; i <= nx; i++)
+                for (Py_ssize_t j = 1; j <= ny; j++) {
+                    C[i * W + j] = C[(i - 1) * W + j] + C[i * W + j];
+                    S[i * W + j] = S[(i - 1) * W + j] + S[i * W + j];
+                }
+            for (Py_ssize_t i = 1; i <= nx; i++)
+                for (Py_ssize_t j = 2; j <= ny; j++) {
+                    C[i * W + j] = C[i * W + j - 1] + C[i * W + j];
+                    S[i * W + j] = S[i * W + j - 1] + S[i * W + j];
+                }
+            for (Py_ssize_t q = 0; q < k; q++) {
+                Py_ssize_t p11 = a1[q] * W + b1[q], p01 = a0[q] * W + b1[q], p10 = a1[q] * W + b0[q];
+                Py_ssize_t p00 = a0[q] * W + b0[q];
+                n[q] = C[p11] - C[p01] - C[p10] + C[p00];
+                t[q] = S[p11] - S[p01] - S[p10] + S[p00];
+            }
+        }
+        Py_END_ALLOW_THREADS
+        free(C); free(S); free(cnt);
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -120,6 +120,7 @@ PyObject *py_cluster_means(PyObject *self, PyObject *args);      /* groups.c */
 PyObject *py_stream_draws(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
 PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */
+PyObject *py_window_sums(PyObject *self, PyObject *args);        /* context.c */
 PyObject *py_azimuth_bins(PyObject *self, PyObject *args);       /* angles.c */
 PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
 PyObject *py_bias_relu(PyObject *self, PyObject *args);          /* net.c */

@@ -48,6 +48,7 @@ static PyMethodDef methods[] = {
     {"fit_boxes", py_fit_boxes_labels, METH_VARARGS, "Min-area BEV boxes of labelled clusters (see delis/geometry.py)."},
     {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},
     {"context_sums", py_context_sums, METH_VARARGS, "Range image and per-cluster sums of the scan context (delis/context.py)."},
+    {"window_sums", py_window_sums, METH_VARARGS, "Summed-area window sums of the local ground (delis/context.py)."},
     {"context_rings", py_context_rings, METH_VARARGS, "Rings and their occlusion of the scan context (delis/context.py)."},
     {"azimuth_bins", py_azimuth_bins, METH_VARARGS, "Azimuth bins of points, edge cases flagged (see delis/angles.py)."},
     {"elevation_rows", py_elevation_rows, METH_VARARGS, "Elevation rows of points, edge cases flagged (see delis/angles.py)."},

@@ -626,6 +626,24 @@ def test_cluster_means_are_numpys_bincount_to_the_bit():
                                                     for i in range(4)]).astype(np.float32))
 
 
+def test_window_sums_are_numpys_summed_area_tables_to_the_bit():
+    """The local ground's window sums, compiled and in numpy: random grids with empty and full
+    cells, windows at the edges and past them (clipped), one cell; and a bad cell refused."""
+    from delis.context import _window_sums, window_sums_numpy
+
+    rng = np.random.default_rng(6)
+    for nx, ny, m, k in ((1, 1, 5, 2), (40, 25, 3000, 60), (170, 160, 14000, 130)):
+        flat = rng.integers(0, nx * ny, m)
+        gz = (rng.normal(-1.7, 0.3, m) + rng.choice([0.0, 1e4], m)).astype(np.float32)
+        kx, ky = rng.integers(0, nx, k), rng.integers(0, ny, k)
+        w = int(rng.integers(1, 5))
+        win = (np.clip(kx - w, 0, nx), np.clip(kx + w + 1, 0, nx), np.clip(ky - w, 0, ny), np.clip(ky + w + 1, 0, ny))
+        got, want = _window_sums(flat, gz, nx, ny, *win), window_sums_numpy(flat, gz, nx, ny, *win)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    with pytest.raises(ValueError, match="window_sums: .* outside the grid"):
+        _window_sums(np.array([4]), np.zeros(1, np.float32), 2, 2, *(np.zeros(1, np.int64),) * 4)
+
+
 def test_context_kernels_refuse_labels_beyond_the_clusters():
     from delis.context import context_features
 
