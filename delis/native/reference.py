@@ -84,6 +84,22 @@ def cluster_means(p: np.ndarray, labels: np.ndarray, counts: np.ndarray) -> np.n
     return sums / np.maximum(counts, 1)[:, None]
 
 
+def normalize_with_features(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``centre_points`` and ``bev_extents``, through delis/sample.py: the clusters' unit-sphere
+    points and size features by numpy's formulas (the definitions live there)."""
+    from ..sample import normalize_with_features_numpy
+
+    return normalize_with_features_numpy(points)
+
+
+def window_sums(flat, w, nx: int, ny: int, a0, a1, b0, b1):
+    """``window_sums``: the local ground's summed-area window sums by numpy's steps (the
+    definition lives in delis/context.py)."""
+    from ..context import window_sums_numpy
+
+    return window_sums_numpy(flat, w, nx, ny, a0, a1, b0, b1)
+
+
 def component_labels(parent: np.ndarray, pa: np.ndarray, pb: np.ndarray, q: np.ndarray, order: np.ndarray,
                      inv_side: float, offset: float, dim: int) -> np.ndarray:
     """``component_labels``: the components of the forest ``parent`` and the pairs (pa, pb) over the

@@ -580,8 +580,7 @@ def test_the_clusters_normalised_by_the_compiled_pass_are_numpys_to_the_bit(obje
     origin, of one point, all at one place, or a tenth of a millimetre wide; float64 input too."""
     from delis.io.readers import open_input
     from delis.pipeline import PipelineConfig, segment_scan
-    from delis.sample import (normalize, normalize_numpy, normalize_with_features,
-                              normalize_with_features_numpy, shape_features)
+    from delis.sample import normalize, normalize_numpy, normalize_with_features, shape_features
 
     ds = open_input(str(object_root))
     rng = np.random.default_rng(1)
@@ -591,7 +590,7 @@ def test_the_clusters_normalised_by_the_compiled_pass_are_numpys_to_the_bit(obje
                rng.normal(0, 5, (6, 128, 4)), np.zeros((0, 128, 3), np.float32)]
     for p in stacks:
         norm, feat = normalize_with_features(p)
-        want_norm, want_feat = normalize_with_features_numpy(p)
+        want_norm, want_feat = ref.normalize_with_features(p)
         assert norm.dtype == feat.dtype == np.float32
         assert np.array_equal(norm, want_norm) and np.array_equal(feat, want_feat)
         assert np.array_equal(normalize(p), normalize_numpy(p)) and np.array_equal(shape_features(p), want_feat)
@@ -629,7 +628,7 @@ def test_cluster_means_are_numpys_bincount_to_the_bit():
 def test_window_sums_are_numpys_summed_area_tables_to_the_bit():
     """The local ground's window sums, compiled and in numpy: random grids with empty and full
     cells, windows at the edges and past them (clipped), one cell; and a bad cell refused."""
-    from delis.context import _window_sums, window_sums_numpy
+    from delis.context import _window_sums
 
     rng = np.random.default_rng(6)
     for nx, ny, m, k in ((1, 1, 5, 2), (40, 25, 3000, 60), (170, 160, 14000, 130)):
@@ -638,7 +637,7 @@ def test_window_sums_are_numpys_summed_area_tables_to_the_bit():
         kx, ky = rng.integers(0, nx, k), rng.integers(0, ny, k)
         w = int(rng.integers(1, 5))
         win = (np.clip(kx - w, 0, nx), np.clip(kx + w + 1, 0, nx), np.clip(ky - w, 0, ny), np.clip(ky + w + 1, 0, ny))
-        got, want = _window_sums(flat, gz, nx, ny, *win), window_sums_numpy(flat, gz, nx, ny, *win)
+        got, want = _window_sums(flat, gz, nx, ny, *win), ref.window_sums(flat, gz, nx, ny, *win)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
     with pytest.raises(ValueError, match="window_sums: .* outside the grid"):
         _window_sums(np.array([4]), np.zeros(1, np.float32), 2, 2, *(np.zeros(1, np.int64),) * 4)
