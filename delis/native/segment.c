@@ -519,16 +519,18 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
             if (fx * fy <= (double)limit) { nx = (Py_ssize_t)fx; ny = (Py_ssize_t)fy; break; }
             h *= 2;
         }
-        /* a counting sort by cell: cell c's points are order[cstart[c] .. cstart[c + 1]) */
-        int64_t *cstart = (int64_t *)calloc((size_t)(nx * ny + 2), sizeof(int64_t));
+        /* a counting sort by cell (group_slots): cell c's points are order[cstart[c] .. cstart[c + 1]) */
+        int64_t *cstart = (int64_t *)malloc(sizeof(int64_t) * (size_t)(nx * ny + 2));
         int64_t *cell = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
         int64_t *order = (int64_t *)malloc(sizeof(int64_t) * (size_t)n);
+        int64_t *slot = (int64_t *)malloc(sizeof(int64_t) * (size_t)n); /* each point's place in order */
         double *q = (double *)malloc(sizeof(double) * 4 * (size_t)n); /* scaled x y z, s */
         int64_t *best_j = (int64_t *)malloc(sizeof(int64_t) * (size_t)ncl);
         double *best_d = (double *)malloc(sizeof(double) * (size_t)ncl);
         int64_t *parent = (int64_t *)malloc(sizeof(int64_t) * (size_t)ncl);
-        if (!cstart || !cell || !order || !q || !best_j || !best_d || !parent) {
-            free(counts); free(cstart); free(cell); free(order); free(q); free(best_j); free(best_d); free(parent);
+        if (!cstart || !cell || !order || !slot || !q || !best_j || !best_d || !parent) {
+            free(counts); free(cstart); free(cell); free(order); free(slot); free(q); free(best_j); free(best_d);
+            free(parent);
             PyErr_NoMemory();
             goto fail;
         }
@@ -540,13 +542,12 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
             if (cx >= nx) cx = nx - 1;
             if (cy >= ny) cy = ny - 1;
             cell[i] = cx * ny + cy;
-            cstart[cell[i] + 2]++;
             double s = sqrt(p[0] * p[0] + p[1] * p[1]) / reach_range;
             q[4 * i] = p[0] * ir; q[4 * i + 1] = p[1] * ir; q[4 * i + 2] = p[2] * iz;
             q[4 * i + 3] = s < 1.0 ? 1.0 : (s > max_scale ? max_scale : s);
         }
-        for (Py_ssize_t c = 2; c < nx * ny + 2; c++) cstart[c] += cstart[c - 1]; /* cstart[c + 1]: where c starts */
-        for (Py_ssize_t i = 0; i < n; i++) order[cstart[cell[i] + 1]++] = i; /* ... and then where it ends */
+        group_slots(cell, n, nx * ny, cstart, slot);
+        for (Py_ssize_t i = 0; i < n; i++) order[slot[i]] = i;
         for (Py_ssize_t c = 0; c < ncl; c++) { best_j[c] = -1; best_d[c] = INFINITY; }
         for (Py_ssize_t i = 0; i < n; i++) {
             int64_t li = lab[i];
@@ -598,7 +599,8 @@ PyObject *py_absorb(PyObject *self, PyObject *args) {
         for (Py_ssize_t i = 0; i < n; i++) out[i] = best_j[lab[i]];
         result = next;
         Py_END_ALLOW_THREADS
-        free(counts); free(cstart); free(cell); free(order); free(q); free(best_j); free(best_d); free(parent);
+        free(counts); free(cstart); free(cell); free(order); free(slot); free(q); free(best_j); free(best_d);
+        free(parent);
     done:
         release_args(&A);
         return PyLong_FromSsize_t(result);
