@@ -205,18 +205,16 @@ PyObject *py_window_sums(PyObject *self, PyObject *args) {
         }
         Py_ssize_t W = ny + 1, cells = (nx + 1) * W;
         double *C = (double *)calloc((size_t)cells, sizeof(double)), *S = (double *)calloc((size_t)cells, sizeof(double));
-        int64_t *cnt = (int64_t *)calloc((size_t)(nx * ny), sizeof(int64_t));
-        if (!C || !S || !cnt) { free(C); free(S); free(cnt); PyErr_NoMemory(); goto fail; }
+        if (!C || !S) { free(C); free(S); PyErr_NoMemory(); goto fail; }
         Py_BEGIN_ALLOW_THREADS
-        /* the counts and sums, in the padded grid's cells (1 + i, 1 + j) */
+        /* the counts (whole numbers, exact in float64 as numpy's int counts cast) and sums, in the
+         * padded grid's cells (1 + i, 1 + j) */
         {
             for (Py_ssize_t i = 0; i < m; i++) {
-                int64_t c = flat[i];
-                cnt[c]++;
-                S[(1 + c / ny) * W + 1 + c % ny] += (double)w[i];
+                Py_ssize_t at = (1 + flat[i] / ny) * W + 1 + flat[i] % ny;
+                C[at] += 1.0;
+                S[at] += (double)w[i];
             }
-            for (Py_ssize_t i = 0; i < nx; i++)
-                for (Py_ssize_t j = 0; j < ny; j++) C[(1 + i) * W + 1 + j] = (double)cnt[i * ny + j];
             /* cumsum(0): down each column; then cumsum(1): along each row */
             for (Py_ssize_t i = 2; i <= nx; i++)
                 for (Py_ssize_t j = 1; j <= ny; j++) {
@@ -236,7 +234,7 @@ PyObject *py_window_sums(PyObject *self, PyObject *args) {
             }
         }
         Py_END_ALLOW_THREADS
-        free(C); free(S); free(cnt);
+        free(C); free(S);
     }
     release_args(&A);
     Py_RETURN_NONE;
