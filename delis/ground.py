@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .angles import azimuth_bins
+from .angles import _edge, azimuth_bins, azimuth_bins_numpy
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def _ring_edges(cfg: GroundConfig) -> np.ndarray:
 
 def _bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig, azimuth=azimuth_bins) -> np.ndarray:
     """(N,) int64 polar bin of every point: ring * n_sectors + sector (``azimuth``: the sectors'
-    function, compiled; its numpy reference gives the same)."""
+    function, compiled; its numpy reference gives the same). :func:`_polar_bins` is this, compiled."""
     r = np.sqrt(x * x + y * y)
     # the inverse of the square-root spacing, instead of a search over the edges
     ring = np.minimum((cfg.n_rings * np.sqrt(r / cfg.max_range)).astype(np.int64), cfg.n_rings - 1)
@@ -94,13 +94,29 @@ def _bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig, azimuth=azimuth_bins)
     return ring * cfg.n_sectors + sector
 
 
+def _polar_bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig) -> np.ndarray:
+    """:func:`_bins` in one compiled pass (x, y contiguous float32), the same bins: the ring in
+    numpy's float32 steps, the sector as :func:`delis.angles.azimuth_bins` finds it (a point near a
+    sector edge, or not finite, gets :func:`_bins` with numpy's own azimuth)."""
+    from ._native import polar_bins
+
+    n = cfg.n_sectors
+    out = np.empty(len(x), np.int64)
+    unsure = np.empty(len(x), np.uint8)
+    if polar_bins(x, y, int(cfg.n_rings), int(n), float(cfg.max_range), float(np.float32(np.pi)),
+                  float(np.float32(n / (2 * np.pi))), _edge(n), out, unsure):
+        i = np.flatnonzero(unsure)
+        out[i] = _bins(x[i], y[i], cfg, azimuth=azimuth_bins_numpy)
+    return out
+
+
 def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
-    from ._native import ground_heights, ground_seed_sums
+    from ._native import ground_heights, ground_seed_sums, ground_walk
 
     x, y, z = (np.ascontiguousarray(p[:, d]) for d in range(3))
     edges = _ring_edges(cfg)
     nb = cfg.n_rings * cfg.n_sectors
-    b = _bins(x, y, cfg)
+    b = _polar_bins(x, y, cfg)
 
     # per bin: the seeds (below the mean z of the n_lowest lowest points + seed_band) and the sums
     # of their least-squares plane's normal equations (compiled: one pass, no sort)
@@ -122,18 +138,15 @@ def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
     plane_h = coef[:, 0] * mx + coef[:, 1] * my + coef[:, 2]
     slope_ok = np.hypot(coef[:, 0], coef[:, 1]) <= np.tan(np.radians(cfg.max_slope_deg))
 
-    # walk outward ring by ring, every sector at once
+    # walk outward ring by ring, every sector at once: a bin's plane is used where it lies within
+    # the ring's step of the last used height in its sector (compiled; delis/native/reference.py's
+    # sector_ground spells it out)
     tan_s = np.tan(np.radians(cfg.max_slope_deg))
-    ref = np.full(cfg.n_sectors, -cfg.profile_height)
-    use_plane = np.zeros(nb, dtype=bool)
-    flat_h = np.zeros(nb)
-    for k in range(cfg.n_rings):
-        sl = slice(k * cfg.n_sectors, (k + 1) * cfg.n_sectors)
-        dr = edges[k + 1] - edges[k]
-        ok = enough[sl] & slope_ok[sl] & (np.abs(plane_h[sl] - ref) <= cfg.max_step + tan_s * dr)
-        use_plane[sl] = ok
-        flat_h[sl] = ref
-        ref = np.where(ok, plane_h[sl], ref)
+    thr = cfg.max_step + tan_s * np.diff(edges)
+    use_plane = np.empty(nb, dtype=bool)
+    flat_h = np.empty(nb)
+    ground_walk(plane_h, (enough & slope_ok).view(np.uint8), thr, float(-cfg.profile_height),
+                use_plane.view(np.uint8), flat_h)
 
     # a point is ground when it lies less than `distance` above its bin's plane (or flat height)
     out = np.empty(len(z), dtype=bool)
@@ -178,16 +191,9 @@ def mounting(points: np.ndarray, max_range: float = 60.0) -> Mounting:
     :data:`MOUNT_BAND` of it. Some 0.3 ms per 120k-point scan. On the 25 KITTI object frames and
     the 108 scans of raw drive 0001 it finds 1.60 to 1.83 m (the HDL-64E is 1.73 m up).
     """
-    s = np.asarray(points[::MOUNT_STEP, :3], dtype=np.float32)
-    x, y, z = s[:, 0], s[:, 1], s[:, 2]
-    r2 = x * x + y * y
-    d2 = r2 + z * z
-    finite = np.isfinite(d2)
-    n = max(int(finite.sum()), 1)
-    far = float((r2 > max_range ** 2).sum()) / n
-    near = float((d2 < 1.0).sum()) / n
-    lo, hi = MOUNT_RING
-    zz = z[(r2 >= lo * lo) & (r2 <= hi * hi) & (np.abs(z) <= 50.0)]
+    n, n_far, n_near, zz = _mount_sample(points, max_range)
+    n = max(n, 1)
+    far, near = float(n_far) / n, float(n_near) / n
     if len(zz) < MOUNT_MIN_POINTS:
         return Mounting(float("nan"), far, near)
     z0 = zz.min()
@@ -196,6 +202,32 @@ def mounting(points: np.ndarray, max_range: float = 60.0) -> Mounting:
     if len(road) < MOUNT_MIN_POINTS:
         return Mounting(float("nan"), far, near)
     return Mounting(-float(_median(road)), far, near)
+
+
+def _mount_sample(points: np.ndarray, max_range: float):
+    """What :func:`mounting` counts in every :data:`MOUNT_STEP`-th point: (the finite, those beyond
+    ``max_range`` in BEV, those within 1 m, the z (float32) of those within :data:`MOUNT_RING`);
+    compiled for float32 points (``delis._native.mount_sample``, the same arithmetic)."""
+    lo, hi = MOUNT_RING
+    p = np.asarray(points)
+    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+        from ._native import mount_sample
+
+        zz = np.empty(len(p) // MOUNT_STEP + 1, np.float32)
+        n, far, near, m = mount_sample(p, MOUNT_STEP, float(max_range), lo, hi, zz)
+        return n, far, near, zz[:m]
+    return _mount_sample_numpy(p, max_range)
+
+
+def _mount_sample_numpy(points: np.ndarray, max_range: float):
+    """:func:`_mount_sample` in numpy: its definition."""
+    s = np.asarray(points[::MOUNT_STEP, :3], dtype=np.float32)
+    x, y, z = s[:, 0], s[:, 1], s[:, 2]
+    r2 = x * x + y * y
+    d2 = r2 + z * z
+    lo, hi = MOUNT_RING
+    zz = z[(r2 >= lo * lo) & (r2 <= hi * hi) & (np.abs(z) <= 50.0)]
+    return int(np.isfinite(d2).sum()), int((r2 > max_range ** 2).sum()), int((d2 < 1.0).sum()), zz
 
 
 def _median(a: np.ndarray):

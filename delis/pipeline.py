@@ -67,10 +67,9 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
     """
     t0 = time.perf_counter()
     pts = scan.points
-    # per column: some 20x faster than np.isfinite(pts[:, :3]).all(axis=1) on the strided view;
-    # |c| <= MAX_REACH is False for NaN and inf too
-    finite = (np.abs(pts[:, 0]) <= MAX_REACH) & (np.abs(pts[:, 1]) <= MAX_REACH) & (np.abs(pts[:, 2]) <= MAX_REACH)
-    n_bad = int(len(pts) - finite.sum())
+    found = mounting(pts, cfg.crop.max_range)
+    dz = mount_offset(cfg.ground, found.height)
+    finite, n_bad, shifted = _finite_shifted(pts, dz)
     if n_bad:
         n_nan = int(len(pts) - (np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])).sum())
         what = [f"{n_nan} points with NaN or inf coordinates"] if n_nan else []
@@ -80,18 +79,12 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
         if n_nan == len(pts):
             raise InputError("every point has a NaN or inf coordinate", scan.path)
         warnings.warn(f"{scan.path}: dropped " + " and ".join(what), NonFiniteWarning, stacklevel=2)
-    found = mounting(pts, cfg.crop.max_range)
     _check_units(found, cfg.crop.max_range, scan.path)
-    dz = mount_offset(cfg.ground, found.height)
-    shifted = pts
-    if dz:
-        if cfg.ground.sensor_height == "auto" and abs(dz) > cfg.ground.mount_tolerance:
-            warnings.warn(f"{scan.path}: the road lies {found.height:.2f} m below the sensor, not the "
-                          f"{cfg.ground.profile_height:.2f} m the defaults assume (mounting height?); its heights "
-                          f"were shifted by {dz:+.2f} m inside delis, the outputs stay in the scan's frame "
-                          f"(--sensor-height sets the height)", MountingWarning, stacklevel=2)
-        shifted = np.array(pts, dtype=np.result_type(pts.dtype, np.float32))
-        shifted[:, 2] += dz
+    if dz and cfg.ground.sensor_height == "auto" and abs(dz) > cfg.ground.mount_tolerance:
+        warnings.warn(f"{scan.path}: the road lies {found.height:.2f} m below the sensor, not the "
+                      f"{cfg.ground.profile_height:.2f} m the defaults assume (mounting height?); its heights "
+                      f"were shifted by {dz:+.2f} m inside delis, the outputs stay in the scan's frame "
+                      f"(--sensor-height sets the height)", MountingWarning, stacklevel=2)
     p = shifted if n_bad == 0 else shifted[finite]
     t1 = time.perf_counter()
     gmask = ground_mask(p, cfg.ground)
@@ -125,6 +118,32 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
                      ("clusters", t5 - t4), ("context", t6 - t5)):
             timings[k] = timings.get(k, 0.0) + v
     return segs
+
+
+def _finite_shifted(pts: np.ndarray, dz: float):
+    """(finite (N,) bool, how many are not, the points with ``dz`` added to z): finite where |x|,
+    |y| and |z| are at most :data:`MAX_REACH` (False for NaN and inf too); the shifted points are
+    a copy (``pts`` itself when dz is 0). Compiled in one pass for float32 points
+    (``delis._native.finite_shift``); :func:`_finite_shifted_numpy` is its definition."""
+    if pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] >= 3 and pts.flags.c_contiguous:
+        from ._native import finite_shift
+
+        finite = np.empty(len(pts), bool)
+        shifted = np.empty_like(pts) if dz else None
+        n_bad = finite_shift(pts, MAX_REACH, float(dz), finite.view(np.uint8), shifted)
+        return finite, n_bad, pts if shifted is None else shifted
+    return _finite_shifted_numpy(pts, dz)
+
+
+def _finite_shifted_numpy(pts: np.ndarray, dz: float):
+    """:func:`_finite_shifted` in numpy."""
+    # per column: some 20x faster than np.isfinite(pts[:, :3]).all(axis=1) on the strided view
+    finite = (np.abs(pts[:, 0]) <= MAX_REACH) & (np.abs(pts[:, 1]) <= MAX_REACH) & (np.abs(pts[:, 2]) <= MAX_REACH)
+    shifted = pts
+    if dz:
+        shifted = np.array(pts, dtype=np.result_type(pts.dtype, np.float32))
+        shifted[:, 2] += dz
+    return finite, int(len(pts) - finite.sum()), shifted
 
 
 def _check_units(found, max_range: float, path) -> None:

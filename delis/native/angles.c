@@ -164,3 +164,65 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* q[i] = fr * sqrt(sqrt(x[i] x[i] + y[i] y[i]) / mr) for i < len, in float32: the ring value of
+ * polar_bins. Vectorises (-fno-math-errno lets sqrtf be the instruction). */
+SIMD_CLONES static void ring_values(const float *restrict x, const float *restrict y, float *restrict q, int len,
+                                    float mr, float fr) {
+    for (int i = 0; i < len; i++) q[i] = fr * sqrtf(sqrtf(x[i] * x[i] + y[i] * y[i]) / mr);
+}
+
+/* polar_bins(x, y, n_rings, n_sectors, max_range, offset, scale, eps, out, unsure)
+ * The ground's polar bin of every point (delis/ground.py's _bins): ring * n_sectors + sector, with
+ * ring = minimum(int64(n_rings * sqrt(sqrt(x * x + y * y) / max_range)), n_rings - 1) in float32,
+ * numpy's arithmetic step by step (max_range rounded to float32, as numpy takes a Python float),
+ * and sector azimuth_bins' (offset, scale, eps as there). unsure as azimuth_bins', and also where
+ * the ring's float32 value is past int64: the caller recomputes those bins with numpy. Returns the
+ * unsure count. */
+PyObject *py_polar_bins(PyObject *self, PyObject *args) {
+    PyObject *ox, *oy, *oo, *ou;
+    double max_range, offset, scale, eps;
+    Py_ssize_t nr, n;
+    args_t A = {"polar_bins", 0};
+    if (!PyArg_ParseTuple(args, "OOnnddddOO", &ox, &oy, &nr, &n, &max_range, &offset, &scale, &eps, &oo, &ou))
+        return NULL;
+    Py_buffer *b[4];
+    Py_ssize_t m = bin_buffers(&A, ox, oy, oo, ou, "x", "y", b), count = 0;
+    if (m < 0) goto fail;
+    if (n <= 0 || nr <= 0 || !(max_range > 0) || !(eps > 0 && eps < 0.5) || !(offset >= 3.1415926535897931)) {
+        PyErr_SetString(PyExc_ValueError, "polar_bins: n_rings, n_sectors and max_range must be positive, eps in "
+                                          "(0, 0.5) and offset at least pi");
+        goto fail;
+    }
+    {
+        const float *x = (const float *)b[0]->buf, *y = (const float *)b[1]->buf;
+        int64_t *out = (int64_t *)b[2]->buf;
+        uint8_t *unsure = (uint8_t *)b[3]->buf;
+        const float mr = (float)max_range, fr = (float)nr, big = 9.2e18f; /* under 2^63 */
+        double v[CHUNK];
+        float q[CHUNK];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
+            int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
+            angles(y + s0, x + s0, v, len, offset, scale);
+            ring_values(x + s0, y + s0, q, len, mr, fr);
+            for (int i = 0; i < len; i++) {
+                int odd = (v[i] != v[i]) | !(q[i] < big); /* NaN fails q < big */
+                int64_t ring = odd ? 0 : (int64_t)q[i];
+                ring = ring < nr - 1 ? ring : nr - 1;
+                double w = fmax(v[i], 0.0); /* fmax(NaN, 0) is 0 */
+                int64_t s = (int64_t)w;
+                out[s0 + i] = ring * n + (s >= n ? s - n : s);
+                int u = odd | near_edge(w, eps);
+                unsure[s0 + i] = (uint8_t)u;
+                count += u;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(count);
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -111,6 +111,9 @@ PyObject *py_cell_sort(PyObject *self, PyObject *args);          /* segment.c */
 PyObject *py_adaptive_cells(PyObject *self, PyObject *args);     /* segment.c */
 PyObject *py_ground_sums(PyObject *self, PyObject *args);        /* ground.c */
 PyObject *py_ground_heights(PyObject *self, PyObject *args);     /* ground.c */
+PyObject *py_ground_walk(PyObject *self, PyObject *args);        /* ground.c */
+PyObject *py_mount_sample(PyObject *self, PyObject *args);       /* ground.c */
+PyObject *py_finite_shift(PyObject *self, PyObject *args);       /* ground.c */
 PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args);   /* boxes.c */
 PyObject *py_lshape_scores(PyObject *self, PyObject *args);      /* boxes.c */
 PyObject *py_tree_raw(PyObject *self, PyObject *args);           /* trees.c */
@@ -123,6 +126,7 @@ PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */
 PyObject *py_window_sums(PyObject *self, PyObject *args);        /* context.c */
 PyObject *py_azimuth_bins(PyObject *self, PyObject *args);       /* angles.c */
 PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
+PyObject *py_polar_bins(PyObject *self, PyObject *args);         /* angles.c */
 PyObject *py_bias_relu(PyObject *self, PyObject *args);          /* net.c */
 PyObject *py_max_pool(PyObject *self, PyObject *args);           /* net.c */
 PyObject *py_shape_moments(PyObject *self, PyObject *args);      /* net.c */

@@ -127,3 +127,146 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* ground_walk(plane_h, good, thr, ref0, use_plane, flat)
+ * The walk outward of delis/ground.py's sector planes, every sector at once: plane_h (nb,) float64
+ * the height of each bin's plane at its middle, good (nb,) uint8 (enough seeds and a slope within
+ * bounds), thr (n_rings,) float64 the step each ring allows; nb = n_rings * n_sectors, ring-major.
+ * ref starts at ref0 in every sector; per ring, a good bin whose plane lies within thr of ref is
+ * used (use_plane 1) and becomes the next ring's ref; flat (nb,) float64 gets the ref each bin saw.
+ * numpy's comparisons: abs(plane_h - ref) <= thr, False for NaN. */
+PyObject *py_ground_walk(PyObject *self, PyObject *args) {
+    PyObject *o_h, *o_g, *o_t, *o_u, *o_f;
+    double ref0;
+    Py_buffer *bh, *bg, *bt, *bu, *bf;
+    args_t A = {"ground_walk", 0};
+    if (!PyArg_ParseTuple(args, "OOOdOO", &o_h, &o_g, &o_t, &ref0, &o_u, &o_f)) return NULL;
+    if (!(bh = arg(&A, o_h, F64, 0, "plane_h")) || !(bg = arg(&A, o_g, U8, 0, "good")) ||
+        !(bt = arg(&A, o_t, F64, 0, "thr")) || !(bu = arg(&A, o_u, U8, 1, "use_plane")) ||
+        !(bf = arg(&A, o_f, F64, 1, "flat")))
+        goto fail;
+    {
+        const double *h = (const double *)bh->buf, *thr = (const double *)bt->buf;
+        const uint8_t *good = (const uint8_t *)bg->buf;
+        uint8_t *use = (uint8_t *)bu->buf;
+        double *flat = (double *)bf->buf;
+        Py_ssize_t nb = bh->len / 8, nr = bt->len / 8;
+        if (nr <= 0 || nb % nr || bg->len != nb || bu->len != nb || bf->len != nb * 8) {
+            PyErr_SetString(PyExc_ValueError, "ground_walk: array sizes do not agree");
+            goto fail;
+        }
+        Py_ssize_t ns = nb / nr;
+        double *ref = (double *)malloc(sizeof(double) * (size_t)(ns > 0 ? ns : 1));
+        if (!ref) { PyErr_NoMemory(); goto fail; }
+        for (Py_ssize_t s = 0; s < ns; s++) ref[s] = ref0;
+        for (Py_ssize_t k = 0; k < nr; k++)
+            for (Py_ssize_t s = 0; s < ns; s++) {
+                Py_ssize_t i = k * ns + s;
+                int ok = good[i] && fabs(h[i] - ref[s]) <= thr[k];
+                use[i] = (uint8_t)ok;
+                flat[i] = ref[s];
+                if (ok) ref[s] = h[i];
+            }
+        free(ref);
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* The (n, c >= 3) float32 C-contiguous points of a call, their row count and columns in *n *c;
+ * NULL with the error set (named after the kernel) otherwise. */
+static const float *point_rows(args_t *A, PyObject *o, Py_ssize_t *n, Py_ssize_t *c) {
+    Py_buffer *b = arg(A, o, F32, 0, "points");
+    if (!b) return NULL;
+    if (b->ndim != 2 || b->shape[1] < 3) {
+        PyErr_Format(PyExc_ValueError, "%s: points must be (n, >=3)", A->fn);
+        return NULL;
+    }
+    *n = b->shape[0];
+    *c = b->shape[1];
+    return (const float *)b->buf;
+}
+
+/* mount_sample(points, step, max_range, lo, hi, zz)
+ * The counts and heights delis/ground.py's mounting takes from every step-th point of points
+ * (n, >=3) float32, in float32 as numpy computes them: r2 = x x + y y, d2 = r2 + z z; returns
+ * (the finite d2, r2 > max_range^2, d2 < 1, the kept) and writes into zz (>= n / step + 1,)
+ * float32, in point order, the z of those kept: lo^2 <= r2 <= hi^2 and |z| <= 50 (the bounds
+ * rounded to float32, as numpy compares a float32 array with a Python float). */
+PyObject *py_mount_sample(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_z;
+    Py_ssize_t step;
+    double max_range, lo, hi;
+    args_t A = {"mount_sample", 0};
+    if (!PyArg_ParseTuple(args, "OndddO", &o_p, &step, &max_range, &lo, &hi, &o_z)) return NULL;
+    Py_ssize_t n, c, nf = 0, far = 0, near = 0, m = 0;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bz;
+    if (!p || !(bz = arg(&A, o_z, F32, 1, "zz"))) goto fail;
+    if (step <= 0 || bz->len / 4 < (n + step - 1) / step) {
+        PyErr_SetString(PyExc_ValueError, "mount_sample: step must be positive and zz hold a point in step");
+        goto fail;
+    }
+    {
+        float *zz = (float *)bz->buf;
+        const float mr2 = (float)(max_range * max_range), lo2 = (float)(lo * lo), hi2 = (float)(hi * hi);
+        for (Py_ssize_t i = 0; i < n; i += step) {
+            const float *q = p + i * c;
+            float x = q[0], y = q[1], z = q[2];
+            float r2 = x * x + y * y, d2 = r2 + z * z;
+            nf += isfinite(d2) ? 1 : 0;
+            far += r2 > mr2;
+            near += d2 < 1.0f;
+            if (r2 >= lo2 && r2 <= hi2 && fabsf(z) <= 50.0f) zz[m++] = z;
+        }
+    }
+    release_args(&A);
+    return Py_BuildValue("nnnn", nf, far, near, m);
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* finite_shift(points, reach, dz, finite, shifted)
+ * One pass over points (n, >=3) float32: finite (n,) uint8 1 where |x|, |y| and |z| are at most
+ * reach (rounded to float32; NaN fails), and, where shifted is not None, shifted (n, c) float32
+ * the points with z + dz in float32 (numpy's shifted[:, 2] += dz for a Python float dz). Returns
+ * the count of the others. */
+PyObject *py_finite_shift(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_f, *o_s;
+    double reach, dz;
+    args_t A = {"finite_shift", 0};
+    if (!PyArg_ParseTuple(args, "OddOO", &o_p, &reach, &dz, &o_f, &o_s)) return NULL;
+    Py_ssize_t n, c, bad = 0;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bf, *bs = NULL;
+    if (!p || !(bf = arg(&A, o_f, U8, 1, "finite")) || (o_s != Py_None && !(bs = arg(&A, o_s, F32, 1, "shifted"))))
+        goto fail;
+    if (bf->len != n || (bs && bs->len != n * c * 4)) {
+        PyErr_SetString(PyExc_ValueError, "finite_shift: array sizes do not agree");
+        goto fail;
+    }
+    {
+        uint8_t *fin = (uint8_t *)bf->buf;
+        const float r = (float)reach, d = (float)dz;
+        if (bs) {
+            float *s = (float *)bs->buf;
+            memcpy(s, p, (size_t)(n * c) * sizeof(float));
+            for (Py_ssize_t i = 0; i < n; i++) s[i * c + 2] += d;
+        }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const float *q = p + i * c;
+            int ok = (fabsf(q[0]) <= r) & (fabsf(q[1]) <= r) & (fabsf(q[2]) <= r);
+            fin[i] = (uint8_t)ok;
+            bad += !ok;
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(bad);
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -187,14 +187,23 @@ def sector_ground(p: np.ndarray, cfg) -> np.ndarray:
                + coef[:, 2])
     tan_s = np.tan(np.radians(cfg.max_slope_deg))
     slope_ok = np.hypot(coef[:, 0], coef[:, 1]) <= tan_s
-    ref = np.full(cfg.n_sectors, -cfg.profile_height)
-    use_plane, flat_h = np.zeros(nb, dtype=bool), np.zeros(nb)
-    for k in range(cfg.n_rings):
-        sl = slice(k * cfg.n_sectors, (k + 1) * cfg.n_sectors)
-        ok = enough[sl] & slope_ok[sl] & (np.abs(plane_h[sl] - ref) <= cfg.max_step + tan_s * (edges[k + 1] - edges[k]))
+    thr = [cfg.max_step + tan_s * (edges[k + 1] - edges[k]) for k in range(cfg.n_rings)]
+    use_plane, flat_h = ground_walk(plane_h, enough & slope_ok, thr, -cfg.profile_height, cfg.n_sectors)
+    return ground_heights(x, y, z, b, coef, use_plane, flat_h, cfg.distance)
+
+
+def ground_walk(plane_h, good, thr, ref0: float, n_sectors: int):
+    """(use_plane, flat_h) (nb,): the walk outward, ring by ring, every sector at once. A good bin
+    whose plane height plane_h lies within its ring's thr of the sector's ref is used, and its
+    height becomes the ref of the next ring; flat_h is the ref each bin saw (ref0 at first)."""
+    ref = np.full(n_sectors, ref0)
+    use_plane, flat_h = np.zeros(len(plane_h), dtype=bool), np.zeros(len(plane_h))
+    for k in range(len(thr)):
+        sl = slice(k * n_sectors, (k + 1) * n_sectors)
+        ok = good[sl] & (np.abs(plane_h[sl] - ref) <= thr[k])
         use_plane[sl], flat_h[sl] = ok, ref
         ref = np.where(ok, plane_h[sl], ref)
-    return ground_heights(x, y, z, b, coef, use_plane, flat_h, cfg.distance)
+    return use_plane, flat_h
 
 
 # --- boxes -------------------------------------------------------------------------------------

@@ -290,6 +290,69 @@ def test_ground_heights_are_numpys_to_the_bit():
     assert np.array_equal(out, ref.ground_heights(x, y, z, b, coef, use, flat, 0.2))
 
 
+def test_ground_walk_is_numpys_to_the_bit():
+    rng = np.random.default_rng(5)
+    for nr, ns in ((24, 64), (3, 7), (1, 1)):
+        h = rng.normal(-1.7, 0.3, nr * ns)
+        h[rng.random(len(h)) < 0.05] = np.nan
+        good = rng.random(len(h)) < 0.8
+        thr = rng.uniform(0.1, 0.6, nr)
+        use, flat = np.empty(len(h), bool), np.empty(len(h))
+        _native.ground_walk(h, good.view(np.uint8), thr, -1.73, use.view(np.uint8), flat)
+        want = ref.ground_walk(h, good, thr, -1.73, ns)
+        assert np.array_equal(use, want[0]) and np.array_equal(flat, want[1])
+        assert 0 < use.sum() < len(h) or nr == 1
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy on the NaN and huge points
+@pytest.mark.parametrize("rings, sectors, reach", [(24, 64, 80.0), (7, 33, 50.3), (1, 2048, 120.0)])
+def test_polar_bins_are_numpys_at_the_edges(rings, sectors, reach):
+    """The ground's bins in one compiled pass against _bins with numpy's own azimuth: points on the
+    sector edges, on the ring edges, at huge ranges, NaN and inf."""
+    from delis.angles import azimuth_bins_numpy
+    from delis.ground import GroundConfig, _bins, _polar_bins
+
+    cfg = GroundConfig(n_rings=rings, n_sectors=sectors, max_range=reach)
+    rng = np.random.default_rng(rings)
+    ring_r = reach * (np.arange(rings + 1) / rings) ** 2 * (1 + np.array([0, 1e-7, -1e-7])[:, None])
+    a = rng.uniform(-np.pi, np.pi, ring_r.size)
+    on_rings = np.c_[ring_r.ravel() * np.cos(a), ring_r.ravel() * np.sin(a)]
+    huge = rng.normal(0, 1, (100, 2)) * 10.0 ** rng.uniform(3, 38, (100, 1))
+    p = np.concatenate([_edge_points(sectors, rng), on_rings, huge, [[3e38, 3e38], [-3e38, 1]]]).astype(np.float32)
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    assert np.array_equal(_polar_bins(x, y, cfg), _bins(x, y, cfg, azimuth=azimuth_bins_numpy))
+
+
+def _odd_scans():
+    """float32 (N, 4) scans with NaN, inf and far points, and one (N, 3)."""
+    rng = np.random.default_rng(9)
+    base = synthetic_scan(3)
+    p = np.c_[base[:, :3], rng.random(len(base))].astype(np.float32)
+    q = p.copy()
+    q[::97, 0], q[5::101, 1], q[7::89, 2], q[11::83, 0] = np.nan, np.inf, 2000.0, -1000.0
+    return [p, q, np.ascontiguousarray(q[:, :3]), rng.normal(0, 30, (9, 4)).astype(np.float32), p[:0]]
+
+
+def test_mount_sample_is_numpys_to_the_bit():
+    from delis.ground import _mount_sample, _mount_sample_numpy
+
+    for p in _odd_scans():
+        for reach in (60.0, 37.3):
+            got, want = _mount_sample(p, reach), _mount_sample_numpy(p, reach)
+            assert got[:3] == want[:3] and got[3].dtype == np.float32 and np.array_equal(got[3], want[3])
+
+
+def test_finite_shift_is_numpys_to_the_bit():
+    from delis.pipeline import _finite_shifted, _finite_shifted_numpy
+
+    for p in _odd_scans():
+        for dz in (0.0, 0.05, -1.234567):
+            got, want = _finite_shifted(p, dz), _finite_shifted_numpy(p, dz)
+            assert np.array_equal(got[0], want[0]) and got[1] == want[1]
+            assert got[2].dtype == want[2].dtype and np.array_equal(got[2], want[2], equal_nan=True)
+            assert (got[2] is p) == (dz == 0.0)
+
+
 @pytest.mark.realdata
 def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     from delis.ground import GroundConfig, ground_mask
