@@ -44,3 +44,28 @@ def crop_mask(points: np.ndarray, cfg: CropConfig = CropConfig(), calib: Calib |
         inside = (depth > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
         keep[idx[~inside]] = False
     return keep
+
+
+def crop_points(points: np.ndarray, drop: np.ndarray, cfg: CropConfig = CropConfig(), calib: Calib | None = None,
+                path: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The points :func:`crop_mask` keeps, less those where ``drop`` (N,) bool is True: their
+    indices (M,) int64 and their x y z (M, 3) float64, the segmenter's input. One compiled pass
+    for float32 points without the camera crop (``delis._native.crop_rows``, numpy's comparisons);
+    :func:`crop_points_numpy` is its definition."""
+    p = np.asarray(points)
+    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous and not cfg.camera_fov:
+        from ._native import crop_rows
+
+        kept, xyz = np.empty(len(p), np.int64), np.empty((len(p), 3))
+        m = crop_rows(p, np.ascontiguousarray(drop, dtype=bool).view(np.uint8), float(cfg.min_range ** 2),
+                      float(cfg.max_range ** 2), float(cfg.min_z), float(cfg.max_z), kept, xyz)
+        return kept[:m], xyz[:m]
+    return crop_points_numpy(p, drop, cfg, calib, path)
+
+
+def crop_points_numpy(points: np.ndarray, drop: np.ndarray, cfg: CropConfig = CropConfig(),
+                      calib: Calib | None = None, path: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`crop_points` in numpy."""
+    kept = np.flatnonzero(~np.asarray(drop, bool) & crop_mask(points, cfg, calib, path))
+    # take: 10x faster than points[kept]
+    return kept, np.ascontiguousarray(np.take(np.asarray(points), kept, axis=0)[:, :3], dtype=np.float64)

@@ -17,7 +17,7 @@ from .boxes import BoxConfig, cluster_ground, fit_named_boxes
 from .clusters import build_segments
 from .config import PipelineConfig
 from .context import context_features
-from .crop import crop_mask
+from .crop import crop_points
 from .errors import InputError
 from .ground import ground_mask, mount_offset, mounting
 from .io.base import Scan
@@ -88,12 +88,12 @@ def segment_scan(scan: Scan, cfg: PipelineConfig = PipelineConfig(), timings: di
     p = shifted if n_bad == 0 else shifted[finite]
     t1 = time.perf_counter()
     gmask = ground_mask(p, cfg.ground)
-    keep = ~gmask
     t2 = time.perf_counter()
-    keep &= crop_mask(p, cfg.crop, scan.calib, scan.path)
-    kept = np.flatnonzero(keep) if n_bad == 0 else np.flatnonzero(finite)[keep]
+    kept, xyz = crop_points(p, gmask, cfg.crop, scan.calib, scan.path)
+    if n_bad:
+        kept = np.flatnonzero(finite)[kept]
     t3 = time.perf_counter()
-    sub = segment(np.take(shifted, kept, axis=0), cfg.segment)  # take: 10x faster than shifted[kept]
+    sub = segment(xyz, cfg.segment)
     t4 = time.perf_counter()
     labels = np.full(len(pts), -1, dtype=np.int32)
     labels[kept] = sub

@@ -270,3 +270,45 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* crop_rows(points, drop, min_r2, max_r2, min_z, max_z, kept, xyz)
+ * delis/crop.py's range crop and the segmenter's input in one pass over points (n, >=3) float32:
+ * a point is kept where drop (n,) uint8 is 0 and min_r2 <= x x + y y <= max_r2, min_z <= z <=
+ * max_z, in float32 as numpy compares a float32 array with Python floats (the bounds rounded to
+ * float32). Writes the kept points' indices into kept (n,) int64 and their x y z into xyz (n, 3)
+ * float64, in point order; returns how many. */
+PyObject *py_crop_rows(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_d, *o_k, *o_x;
+    double r0, r1, z0, z1;
+    args_t A = {"crop_rows", 0};
+    if (!PyArg_ParseTuple(args, "OOddddOO", &o_p, &o_d, &r0, &r1, &z0, &z1, &o_k, &o_x)) return NULL;
+    Py_ssize_t n, c, m = 0;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bd, *bk, *bx;
+    if (!p || !(bd = arg(&A, o_d, U8, 0, "drop")) || !(bk = arg(&A, o_k, I64, 1, "kept")) ||
+        !(bx = arg(&A, o_x, F64, 1, "xyz")))
+        goto fail;
+    if (bd->len != n || bk->len != n * 8 || bx->len != n * 24) {
+        PyErr_SetString(PyExc_ValueError, "crop_rows: array sizes do not agree");
+        goto fail;
+    }
+    {
+        const uint8_t *drop = (const uint8_t *)bd->buf;
+        int64_t *kept = (int64_t *)bk->buf;
+        double *xyz = (double *)bx->buf;
+        const float lo = (float)r0, hi = (float)r1, zl = (float)z0, zh = (float)z1;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const float *q = p + i * c;
+            float r2 = q[0] * q[0] + q[1] * q[1];
+            if (drop[i] || !(r2 >= lo && r2 <= hi && q[2] >= zl && q[2] <= zh)) continue;
+            kept[m] = i;
+            xyz[3 * m] = q[0], xyz[3 * m + 1] = q[1], xyz[3 * m + 2] = q[2];
+            m++;
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(m);
+fail:
+    release_args(&A);
+    return NULL;
+}

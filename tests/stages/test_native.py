@@ -353,6 +353,18 @@ def test_finite_shift_is_numpys_to_the_bit():
             assert (got[2] is p) == (dz == 0.0)
 
 
+def test_crop_rows_are_numpys_to_the_bit():
+    from delis.crop import CropConfig, crop_points, crop_points_numpy
+
+    rng = np.random.default_rng(4)
+    for p in _odd_scans():
+        drop = rng.random(len(p)) < 0.3
+        for cfg in (CropConfig(), CropConfig(min_range=1.1, max_range=33.3, min_z=-2.1, max_z=0.7)):
+            (k, xyz), (k0, xyz0) = crop_points(p, drop, cfg), crop_points_numpy(p, drop, cfg)
+            assert np.array_equal(k, k0) and xyz.dtype == np.float64 and xyz.flags.c_contiguous
+            assert np.array_equal(xyz, xyz0) and (len(k) > 0 or len(p) < 10)
+
+
 @pytest.mark.realdata
 def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     from delis.ground import GroundConfig, ground_mask
