@@ -91,23 +91,11 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     g = np.zeros(len(pts), bool) if ground is None else np.asarray(ground, bool)
     # --- range image of the non-ground points: nearest point and its cluster per cell
     W, H = cfg.azimuth_bins, cfg.n_rows
-    idx = np.flatnonzero(~g)
-    q = xyz_rows(pts, idx, np.float32)
-    ok = np.isfinite(q[:, 0] + q[:, 1] + q[:, 2])
-    if not ok.all():
-        idx, q = idx[ok], q[ok]
-    x, y, z = q[:, 0], q[:, 1], q[:, 2]
-    rb2 = x * x + y * y
-    rb = np.sqrt(rb2)
-    ri = np.sqrt(rb2 + z * z)
-    near = ri > 0.5
-    if not near.all():
-        idx, x, y, z, rb, ri = idx[near], x[near], y[near], z[near], rb[near], ri[near]
+    idx, x, y, z, rb, ri, lab = _range_points(pts, g, labels)
     sums, rings, azimuth, elevation = _kernels()
     # numpy's float32 arctan2 bins, compiled (delis/angles.py: the formulas are there)
     col = azimuth(x, y, W)
     row = elevation(z, rb, cfg.min_elev_deg, cfg.row_deg, H)
-    lab = labels[idx]
     # a cell holds about one return; where it holds more, the one written last stands for it
     # (the same one in both images); and per cluster its points, x and y sums and lowest z
     img, lab_img, cnt, sx, sy, zmin = sums(lab, ri, row * W + col, x, y, z, K, H * W)
@@ -125,12 +113,67 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     # azimuth span: the columns its rings cover, relative to its centroid's column (no wrap problem)
     out[:, 4] = np.where(cmax >= cmin, (cmax - cmin + 1) * (360.0 / W), 0.0)
     # --- local ground height around each centroid
-    gi = np.flatnonzero(g)[::4]  # every 4th ground point is plenty for a mean height
-    gp = xyz_rows(pts, gi, np.float32)
-    gp = gp[np.isfinite(gp[:, 0] + gp[:, 1] + gp[:, 2])]
-    gz = _local_ground(gp[:, 0], gp[:, 1], gp[:, 2], cx, cy, cfg)
+    gz = _local_ground(*_ground_points(pts, g), cx, cy, cfg)
     out[:, 2] = np.where(cnt > 0, zmin - gz, 0.0)
     return out
+
+
+def _compiled_rows(pts: np.ndarray) -> bool:
+    return pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] >= 3 and pts.flags.c_contiguous
+
+
+def _range_points(pts: np.ndarray, g: np.ndarray, labels: np.ndarray):
+    """The range image's points: (idx, x, y, z, rb, ri, lab) of the points not ground whose
+    coordinates are finite and that lie over 0.5 m from the sensor; rb, ri their distances in BEV
+    and in 3D (float32), lab (int64) their clusters. Compiled in one pass for float32 points
+    (``delis._native.context_points``); :func:`_range_points_numpy` is its definition."""
+    if not _compiled_rows(pts):
+        return _range_points_numpy(pts, g, labels)
+    from ._native import context_points
+
+    n = len(pts)
+    idx, lab = np.empty(n, np.int64), np.empty(n, np.int64)
+    f = np.empty((5, n), np.float32)
+    m = context_points(pts, np.ascontiguousarray(g).view(np.uint8), np.ascontiguousarray(labels, dtype=np.int64),
+                       idx, *f, lab)
+    return (idx[:m], *f[:, :m], lab[:m])
+
+
+def _range_points_numpy(pts: np.ndarray, g: np.ndarray, labels: np.ndarray):
+    """:func:`_range_points` in numpy."""
+    idx = np.flatnonzero(~g)
+    q = xyz_rows(pts, idx, np.float32)
+    ok = np.isfinite(q[:, 0] + q[:, 1] + q[:, 2])
+    if not ok.all():
+        idx, q = idx[ok], q[ok]
+    x, y, z = q[:, 0], q[:, 1], q[:, 2]
+    rb2 = x * x + y * y
+    rb = np.sqrt(rb2)
+    ri = np.sqrt(rb2 + z * z)
+    near = ri > 0.5
+    if not near.all():
+        idx, x, y, z, rb, ri = idx[near], x[near], y[near], z[near], rb[near], ri[near]
+    return idx, x, y, z, rb, ri, labels[idx]
+
+
+def _ground_points(pts: np.ndarray, g: np.ndarray):
+    """(x, y, z) float32 of every 4th ground point (plenty for a mean height) whose coordinates
+    are finite; compiled for float32 points (``delis._native.ground_sample``), else
+    :func:`_ground_points_numpy`, its definition."""
+    if not _compiled_rows(pts):
+        return _ground_points_numpy(pts, g)
+    from ._native import ground_sample
+
+    f = np.empty((3, len(pts) // 4 + 1), np.float32)
+    m = ground_sample(pts, np.ascontiguousarray(g).view(np.uint8), 4, *f)
+    return tuple(f[:, :m])
+
+
+def _ground_points_numpy(pts: np.ndarray, g: np.ndarray):
+    """:func:`_ground_points` in numpy."""
+    gp = xyz_rows(pts, np.flatnonzero(g)[::4], np.float32)
+    gp = gp[np.isfinite(gp[:, 0] + gp[:, 1] + gp[:, 2])]
+    return gp[:, 0], gp[:, 1], gp[:, 2]
 
 
 def _native_sums(lab, ri, cell, x, y, z, k: int, hw: int):

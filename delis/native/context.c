@@ -242,3 +242,89 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* context_points(points, ground, labels, idx, x, y, z, rb, ri, lab)
+ * The range image's points of delis/context.py in one pass over points (n, >=3) float32, in
+ * numpy's float32 arithmetic: the points not ground (ground (n,) uint8) whose x + y + z is finite,
+ * with rb = sqrt(x x + y y) and ri = sqrt(x x + y y + z z), and ri > 0.5. Writes, in point order,
+ * their indices idx (n,) int64, x y z rb ri (n,) float32 and their clusters lab (n,) int64 (of
+ * labels (n,) int64); returns how many. */
+PyObject *py_context_points(PyObject *self, PyObject *args) {
+    PyObject *o[10];
+    args_t A = {"context_points", 0};
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9]))
+        return NULL;
+    Py_ssize_t n, c, m = 0;
+    const float *p = point_rows(&A, o[0], &n, &c);
+    Py_buffer *b[10];
+    static const int type[10] = {0, U8, I64, I64, F32, F32, F32, F32, F32, I64};
+    static const char *name[10] = {"points", "ground", "labels", "idx", "x", "y", "z", "rb", "ri", "lab"};
+    if (!p) goto fail;
+    for (int q = 1; q < 10; q++) {
+        if (!(b[q] = arg(&A, o[q], type[q], q >= 3, name[q]))) goto fail;
+        if (b[q]->len != n * b[q]->itemsize) {
+            PyErr_SetString(PyExc_ValueError, "context_points: array sizes do not agree");
+            goto fail;
+        }
+    }
+    {
+        const uint8_t *g = (const uint8_t *)b[1]->buf;
+        const int64_t *labels = (const int64_t *)b[2]->buf;
+        int64_t *idx = (int64_t *)b[3]->buf, *lab = (int64_t *)b[9]->buf;
+        float *x = (float *)b[4]->buf, *y = (float *)b[5]->buf, *z = (float *)b[6]->buf;
+        float *rb = (float *)b[7]->buf, *ri = (float *)b[8]->buf;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (g[i]) continue;
+            const float *q = p + i * c;
+            float xi = q[0], yi = q[1], zi = q[2];
+            if (!isfinite((xi + yi) + zi)) continue;
+            float rb2 = xi * xi + yi * yi, r = sqrtf(rb2 + zi * zi);
+            if (!(r > 0.5f)) continue;
+            idx[m] = i, x[m] = xi, y[m] = yi, z[m] = zi, rb[m] = sqrtf(rb2), ri[m] = r, lab[m] = labels[i];
+            m++;
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(m);
+fail:
+    release_args(&A);
+    return NULL;
+}
+
+/* ground_sample(points, ground, step, x, y, z)
+ * Every step-th ground point (ground (n,) uint8, counted in point order) of points (n, >=3)
+ * float32 whose x + y + z (float32) is finite: their x y z into x y z (n / step + 1,) float32, in
+ * point order; returns how many. */
+PyObject *py_ground_sample(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_g, *o_x, *o_y, *o_z;
+    Py_ssize_t step;
+    args_t A = {"ground_sample", 0};
+    if (!PyArg_ParseTuple(args, "OOnOOO", &o_p, &o_g, &step, &o_x, &o_y, &o_z)) return NULL;
+    Py_ssize_t n, c, m = 0, k = 0;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bg, *bx, *by, *bz;
+    if (!p || !(bg = arg(&A, o_g, U8, 0, "ground")) || !(bx = arg(&A, o_x, F32, 1, "x")) ||
+        !(by = arg(&A, o_y, F32, 1, "y")) || !(bz = arg(&A, o_z, F32, 1, "z")))
+        goto fail;
+    if (step <= 0 || bg->len != n || bx->len / 4 < n / step + 1 || by->len != bx->len || bz->len != bx->len) {
+        PyErr_SetString(PyExc_ValueError, "ground_sample: step must be positive, x y z hold n / step + 1");
+        goto fail;
+    }
+    {
+        const uint8_t *g = (const uint8_t *)bg->buf;
+        float *x = (float *)bx->buf, *y = (float *)by->buf, *z = (float *)bz->buf;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (!g[i]) continue;
+            if (k++ % step) continue;
+            const float *q = p + i * c;
+            if (!isfinite((q[0] + q[1]) + q[2])) continue;
+            x[m] = q[0], y[m] = q[1], z[m] = q[2];
+            m++;
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(m);
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -68,6 +68,20 @@ Py_buffer *arg(args_t *a, PyObject *obj, int type, int writable, const char *nam
     return v;
 }
 
+/* The (n, c >= 3) float32 C-contiguous points of a call, their row count and columns in *n *c;
+ * NULL with the error set (named after the kernel) otherwise. */
+const float *point_rows(args_t *A, PyObject *o, Py_ssize_t *n, Py_ssize_t *c) {
+    Py_buffer *b = arg(A, o, F32, 0, "points");
+    if (!b) return NULL;
+    if (b->ndim != 2 || b->shape[1] < 3) {
+        PyErr_Format(PyExc_ValueError, "%s: points must be (n, >=3)", A->fn);
+        return NULL;
+    }
+    *n = b->shape[0];
+    *c = b->shape[1];
+    return (const float *)b->buf;
+}
+
 void release_args(args_t *a) {
     for (int q = 0; q < a->n; q++) PyBuffer_Release(&a->v[q]);
     a->n = 0;

@@ -57,6 +57,9 @@ typedef struct {
  * read-only) that names the kernel and the argument. */
 Py_buffer *arg(args_t *a, PyObject *obj, int type, int writable, const char *name);
 void release_args(args_t *a);
+/* The (n, c >= 3) float32 C-contiguous points argument of a call (added with arg()); its rows and
+ * columns in *n *c, or NULL with the error set. */
+const float *point_rows(args_t *a, PyObject *obj, Py_ssize_t *n, Py_ssize_t *c);
 
 /* The root of i, compressing the path on the way. */
 static inline int64_t find(int64_t *parent, int64_t i) {
@@ -125,6 +128,8 @@ PyObject *py_stream_draws(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
 PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */
 PyObject *py_window_sums(PyObject *self, PyObject *args);        /* context.c */
+PyObject *py_context_points(PyObject *self, PyObject *args);     /* context.c */
+PyObject *py_ground_sample(PyObject *self, PyObject *args);      /* context.c */
 PyObject *py_azimuth_bins(PyObject *self, PyObject *args);       /* angles.c */
 PyObject *py_elevation_rows(PyObject *self, PyObject *args);     /* angles.c */
 PyObject *py_polar_bins(PyObject *self, PyObject *args);         /* angles.c */

@@ -176,20 +176,6 @@ fail:
     return NULL;
 }
 
-/* The (n, c >= 3) float32 C-contiguous points of a call, their row count and columns in *n *c;
- * NULL with the error set (named after the kernel) otherwise. */
-static const float *point_rows(args_t *A, PyObject *o, Py_ssize_t *n, Py_ssize_t *c) {
-    Py_buffer *b = arg(A, o, F32, 0, "points");
-    if (!b) return NULL;
-    if (b->ndim != 2 || b->shape[1] < 3) {
-        PyErr_Format(PyExc_ValueError, "%s: points must be (n, >=3)", A->fn);
-        return NULL;
-    }
-    *n = b->shape[0];
-    *c = b->shape[1];
-    return (const float *)b->buf;
-}
-
 /* mount_sample(points, step, max_range, lo, hi, zz)
  * The counts and heights delis/ground.py's mounting takes from every step-th point of points
  * (n, >=3) float32, in float32 as numpy computes them: r2 = x x + y y, d2 = r2 + z z; returns

@@ -53,6 +53,8 @@ static PyMethodDef methods[] = {
     {"lshape_scores", py_lshape_scores, METH_VARARGS, "The L-shape search's criterion per heading (see delis/boxes.py)."},
     {"context_sums", py_context_sums, METH_VARARGS, "Range image and per-cluster sums of the scan context (delis/context.py)."},
     {"window_sums", py_window_sums, METH_VARARGS, "Summed-area window sums of the local ground (delis/context.py)."},
+    {"context_points", py_context_points, METH_VARARGS, "The range image's points of a scan (delis/context.py)."},
+    {"ground_sample", py_ground_sample, METH_VARARGS, "Every k-th finite ground point of a scan (delis/context.py)."},
     {"context_rings", py_context_rings, METH_VARARGS, "Rings and their occlusion of the scan context (delis/context.py)."},
     {"azimuth_bins", py_azimuth_bins, METH_VARARGS, "Azimuth bins of points, edge cases flagged (see delis/angles.py)."},
     {"elevation_rows", py_elevation_rows, METH_VARARGS, "Elevation rows of points, edge cases flagged (see delis/angles.py)."},

@@ -365,6 +365,24 @@ def test_crop_rows_are_numpys_to_the_bit():
             assert np.array_equal(xyz, xyz0) and (len(k) > 0 or len(p) < 10)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy on the huge points
+def test_context_points_are_numpys_to_the_bit():
+    from delis.context import _ground_points, _ground_points_numpy, _range_points, _range_points_numpy
+
+    rng = np.random.default_rng(6)
+    for p in _odd_scans():
+        p = p.copy()
+        p[1::53, :3] = rng.normal(0, 0.2, (len(p[1::53]), 3))  # within 0.5 m of the sensor
+        p[2::61, :3] = 3e38  # finite, but x + y + z is not
+        g = rng.random(len(p)) < 0.4
+        labels = rng.integers(-1, 50, len(p))
+        for got, want in ((_range_points(p, g, labels), _range_points_numpy(p, g, labels)),
+                          (_ground_points(p, g), _ground_points_numpy(p, g))):
+            assert len(got) == len(want)
+            for a, b in zip(got, want):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
 @pytest.mark.realdata
 def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     from delis.ground import GroundConfig, ground_mask
