@@ -76,6 +76,52 @@ static inline int less_xy(const pt_t *p, const pt_t *q) {
 }
 DEFINE_SORT(sort_xy, pt_t, less_xy)
 
+/* Sorts a[0..n) by less_xy, as sort_xy does, by an LSD radix sort on x where that gives the same
+ * order: every x exact in float32 (KITTI's coordinates are float32) and no x or y NaN, else (and
+ * for few points, where the merge sort is as fast) by sort_xy. The radix sort is stable and a[]
+ * comes in index order, so equal x stay in index order; each run of equal x is then sorted by
+ * less_xy (by y, then index). x and -x of 0 get one key, as they compare equal. key, ktmp (n,)
+ * uint64 and b (n,) pt_t are scratch. */
+static void sort_xy_radix(pt_t *a, pt_t *tmp, size_t n, uint64_t *key, uint64_t *ktmp, pt_t *b) {
+    int exact = n >= 128 && (uint64_t)n < ((uint64_t)1 << 32);
+    for (size_t i = 0; exact && i < n; i++) {
+        float f = (float)a[i].x;
+        exact = (double)f == a[i].x && a[i].y == a[i].y;
+    }
+    if (!exact) {
+        sort_xy(a, tmp, n);
+        return;
+    }
+    size_t hist[4][256];
+    memset(hist, 0, sizeof hist);
+    for (size_t i = 0; i < n; i++) {
+        float f = (float)a[i].x;
+        uint32_t u;
+        if (f == 0.0f) f = 0.0f;
+        memcpy(&u, &f, 4);
+        u ^= (u >> 31) ? 0xFFFFFFFFu : 0x80000000u; /* the floats' order as unsigned ints */
+        key[i] = ((uint64_t)u << 32) | (uint64_t)i;
+        for (int d = 0; d < 4; d++) hist[d][(u >> (8 * d)) & 255]++;
+    }
+    uint64_t *src = key, *dst = ktmp;
+    for (int d = 0; d < 4; d++) {
+        size_t *h = hist[d];
+        if (h[((src[0] >> 32) >> (8 * d)) & 255] == n) continue; /* one byte value: nothing to move */
+        size_t sum = 0;
+        for (int v = 0; v < 256; v++) { size_t t = h[v]; h[v] = sum; sum += t; }
+        for (size_t i = 0; i < n; i++) dst[h[((src[i] >> 32) >> (8 * d)) & 255]++] = src[i];
+        uint64_t *t = src; src = dst; dst = t;
+    }
+    for (size_t i = 0; i < n; i++) b[i] = a[src[i] & 0xFFFFFFFFu];
+    memcpy(a, b, n * sizeof(pt_t));
+    for (size_t i = 0; i < n;) { /* runs of one x: by y, then index */
+        size_t j = i + 1;
+        while (j < n && (src[j] >> 32) == (src[i] >> 32)) j++;
+        if (j - i > 1) sort_xy(a + i, tmp, j - i);
+        i = j;
+    }
+}
+
 /* fit_boxes(p, labels, k, out)
  * p (n, 3) float64; labels (n,) int64, clusters 0..k-1 (others ignored); out (k, 7) float64: the
  * boxes of fit_sorted, with the sort by (cluster, x, y, index) done here: a counting sort
@@ -104,8 +150,10 @@ PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
         double *sorted = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
         double *hull = (double *)malloc(sizeof(double) * 2 * (size_t)(2 * n + 2));
         pt_t *tmp = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n / 2 + 1)); /* the sort's scratch */
-        if (!starts || !slot || !sp || !sorted || !hull || !tmp) {
-            free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp);
+        uint64_t *key = (uint64_t *)malloc(sizeof(uint64_t) * 2 * (size_t)(n > 0 ? n : 1));
+        pt_t *b = (pt_t *)malloc(sizeof(pt_t) * (size_t)(n > 0 ? n : 1));
+        if (!starts || !slot || !sp || !sorted || !hull || !tmp || !key || !b) {
+            free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp); free(key); free(b);
             PyErr_NoMemory();
             goto fail;
         }
@@ -116,13 +164,14 @@ PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args) {
             pt_t *t = sp + slot[i];
             t->x = p[3 * i]; t->y = p[3 * i + 1]; t->z = p[3 * i + 2]; t->i = i;
         }
-        for (Py_ssize_t c = 0; c < k; c++) sort_xy(sp + starts[c], tmp, (size_t)(starts[c + 1] - starts[c]));
+        for (Py_ssize_t c = 0; c < k; c++)
+            sort_xy_radix(sp + starts[c], tmp, (size_t)(starts[c + 1] - starts[c]), key, key + n, b);
         for (Py_ssize_t t = 0; t < starts[k]; t++) {
             sorted[3 * t] = sp[t].x; sorted[3 * t + 1] = sp[t].y; sorted[3 * t + 2] = sp[t].z;
         }
         fit_sorted(sorted, starts, k, out, hull);
         Py_END_ALLOW_THREADS
-        free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp);
+        free(starts); free(slot); free(sp); free(sorted); free(hull); free(tmp); free(key); free(b);
     }
     release_args(&A);
     Py_RETURN_NONE;

@@ -391,14 +391,25 @@ def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     assert np.array_equal(ground_mask(p), ref.sector_ground(p, GroundConfig()))
 
 
-def test_fit_boxes_is_the_reference_to_the_bit():
+@pytest.mark.parametrize("float32", [False, True])
+def test_fit_boxes_is_the_reference_to_the_bit(float32):
+    """Float64 clusters take the merge sort; float32 ones of 128 points or more the radix sort on x."""
     rng = np.random.default_rng(0)
     pts, labels = [], []
     for k in range(25):
-        n = int(rng.integers(1, 300))
+        n = int(rng.integers(1, 300 if not float32 else 3000))
         p = rng.normal(0, 1, (n, 3)) * [rng.uniform(0.1, 3), rng.uniform(0.1, 1), 0.5] + rng.uniform(-30, 30, 3)
         if k % 5 == 0:
             p = np.round(p, 1)  # repeated x and y: the sort's ties and collinear hulls
+        if k % 7 == 1:
+            p[:, 0] -= np.median(p[:, 0])  # x on both sides of 0
+            p[::9, 0] = 0.0
+            p[1::9, 0] = -0.0  # equal to 0: one key
+        if k % 7 == 3:  # columns of one x, y falling with the index: the sort must order them by y
+            p[:, 0] = np.round(p[:, 0])
+            p[:, 1] = -np.arange(n) * 0.01
+        if float32:
+            p = p.astype(np.float32).astype(np.float64)
         pts.append(p)
         labels.append(np.full(n, k))
     pts, labels = np.concatenate(pts), np.concatenate(labels)
