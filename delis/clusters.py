@@ -43,9 +43,7 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
         labels = np.where(valid, new_id[np.maximum(labels, 0)], -1).astype(np.int32)
     K = int(keep.sum())
     counts = counts[keep]
-    idx = np.flatnonzero(labels >= 0)
-    q = xyz_rows(points, idx, np.float64)  # only the clustered points
-    lv = labels[idx].astype(np.int64)
+    q, lv = _clustered(points, labels)
     # the means as np.bincount(lv, weights=q[:, d], minlength=K) / max(counts, 1) sum them, in one
     # compiled pass (delis.native.reference.cluster_means)
     from ._native import cluster_means
@@ -62,6 +60,26 @@ def build_segments(points: np.ndarray, labels: np.ndarray, cfg: SampleConfig, se
         raw_points=raw,
         points=normalize(raw) if K else np.zeros((0, cfg.n_points, 3), np.float32),
     )
+
+
+def _clustered(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The clustered points (labels (N,) int32 >= 0): their x y z (M, 3) float64 and labels (M,)
+    int64, in point order. One compiled pass for float32 points (``delis._native.cluster_rows``);
+    :func:`_clustered_numpy` is its definition."""
+    p = np.asarray(points)
+    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+        from ._native import cluster_rows
+
+        q, lv = np.empty((len(p), 3)), np.empty(len(p), np.int64)
+        m = cluster_rows(p, labels, q, lv)
+        return q[:m], lv[:m]
+    return _clustered_numpy(p, labels)
+
+
+def _clustered_numpy(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_clustered` in numpy."""
+    idx = np.flatnonzero(labels >= 0)
+    return xyz_rows(points, idx, np.float64), labels[idx].astype(np.int64)
 
 
 def _resample_all(lv: np.ndarray, counts: np.ndarray, cfg: SampleConfig, rng: np.random.Generator,

@@ -8,11 +8,12 @@ static const char *type_name(int type) {
     case F64: return "float64";
     case F32: return "float32";
     case I64: return "int64";
+    case I32: return "int32";
     default: return "uint8 (or bool)";
     }
 }
 
-static Py_ssize_t type_size(int type) { return type == F32 ? 4 : type == U8 ? 1 : 8; }
+static Py_ssize_t type_size(int type) { return type == F32 || type == I32 ? 4 : type == U8 ? 1 : 8; }
 
 /* Whether a buffer format (struct module syntax, one item) is `type` on this machine. */
 static int format_is(const char *f, int type) {
@@ -35,6 +36,7 @@ static int format_is(const char *f, int type) {
     case F64: return f[0] == 'd';
     case F32: return f[0] == 'f';
     case I64: return f[0] == 'q' || (native && f[0] == 'l' && sizeof(long) == 8);
+    case I32: return f[0] == 'i' || (!native && f[0] == 'l') || (native && f[0] == 'l' && sizeof(long) == 4);
     default: return f[0] == 'B' || f[0] == '?';
     }
 }

@@ -34,7 +34,7 @@
 #endif
 
 /* the dtypes a kernel argument can have */
-enum { F64 = 'd', F32 = 'f', I64 = 'q', U8 = 'B' /* uint8 or bool */ };
+enum { F64 = 'd', F32 = 'f', I64 = 'q', I32 = 'i', U8 = 'B' /* uint8 or bool */ };
 
 /* PREFETCH(p): ask for the cache line of p ahead of a random read (GCC and clang; else nothing). */
 #if defined(__GNUC__)
@@ -124,6 +124,7 @@ PyObject *py_tree_raw(PyObject *self, PyObject *args);           /* trees.c */
 PyObject *py_lexsort_groups(PyObject *self, PyObject *args);     /* groups.c */
 PyObject *py_cluster_bounds(PyObject *self, PyObject *args);     /* groups.c */
 PyObject *py_cluster_means(PyObject *self, PyObject *args);      /* groups.c */
+PyObject *py_cluster_rows(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_stream_draws(PyObject *self, PyObject *args);       /* groups.c */
 PyObject *py_context_sums(PyObject *self, PyObject *args);       /* context.c */
 PyObject *py_context_rings(PyObject *self, PyObject *args);      /* context.c */

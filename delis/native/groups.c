@@ -254,3 +254,39 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* cluster_rows(points, labels, q, lv)
+ * The clustered points of delis/clusters.py in one pass: of points (n, >=3) float32 the rows
+ * whose label (labels (n,) int32) is 0 or more, their x y z into q (n, 3) float64 and their label
+ * into lv (n,) int64, in point order; returns how many. */
+PyObject *py_cluster_rows(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_l, *o_q, *o_v;
+    args_t A = {"cluster_rows", 0};
+    if (!PyArg_ParseTuple(args, "OOOO", &o_p, &o_l, &o_q, &o_v)) return NULL;
+    Py_ssize_t n, c, m = 0;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bl, *bq, *bv;
+    if (!p || !(bl = arg(&A, o_l, I32, 0, "labels")) || !(bq = arg(&A, o_q, F64, 1, "q")) ||
+        !(bv = arg(&A, o_v, I64, 1, "lv")))
+        goto fail;
+    if (bl->len != n * 4 || bq->len != n * 24 || bv->len != n * 8) {
+        PyErr_SetString(PyExc_ValueError, "cluster_rows: array sizes do not agree");
+        goto fail;
+    }
+    {
+        const int32_t *lab = (const int32_t *)bl->buf;
+        double *q = (double *)bq->buf;
+        int64_t *lv = (int64_t *)bv->buf;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (lab[i] < 0) continue;
+            const float *r = p + i * c;
+            q[3 * m] = r[0], q[3 * m + 1] = r[1], q[3 * m + 2] = r[2];
+            lv[m++] = lab[i];
+        }
+    }
+    release_args(&A);
+    return PyLong_FromSsize_t(m);
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -46,6 +46,7 @@ static PyMethodDef methods[] = {
     {"crop_rows", py_crop_rows, METH_VARARGS, "The range crop's kept points, as the segmenter's float64 rows (delis/crop.py)."},
     {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
     {"cluster_means", py_cluster_means, METH_VARARGS, "Per-cluster means, numpy's bincount sums (see delis/clusters.py)."},
+    {"cluster_rows", py_cluster_rows, METH_VARARGS, "The clustered points of a scan as float64 rows (delis/clusters.py)."},
     {"cluster_bounds", py_cluster_bounds, METH_VARARGS, "Points and coordinate bounds per cluster (see delis/segment)."},
     {"stream_draws", py_stream_draws, METH_VARARGS, "Per-group random streams of the resampling (see delis/clusters.py)."},
     {"tree_raw", py_tree_raw, METH_VARARGS, "Raw scores of gradient-boosted trees (see delis/classify/shape.py)."},

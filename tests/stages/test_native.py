@@ -383,6 +383,17 @@ def test_context_points_are_numpys_to_the_bit():
                 assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
+def test_cluster_rows_are_numpys_to_the_bit():
+    from delis.clusters import _clustered, _clustered_numpy
+
+    rng = np.random.default_rng(8)
+    for p in _odd_scans():
+        labels = rng.integers(-3, 40, len(p)).astype(np.int32)
+        (q, lv), (q0, lv0) = _clustered(p, labels), _clustered_numpy(p, labels)
+        assert q.dtype == q0.dtype and lv.dtype == lv0.dtype and q.flags.c_contiguous
+        assert np.array_equal(q, q0, equal_nan=True) and np.array_equal(lv, lv0)
+
+
 @pytest.mark.realdata
 def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     from delis.ground import GroundConfig, ground_mask
