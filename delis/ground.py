@@ -73,8 +73,7 @@ def ground_mask(points: np.ndarray, cfg: GroundConfig = GroundConfig()) -> np.nd
     if cfg.method == "z":
         return np.asarray(points[:, 2] < cfg.z_cut)
     if cfg.method == "sectors":
-        # float32 is ample for heights and halves the memory traffic; the plane sums are float64
-        return _sector_planes(np.asarray(points[:, :3], dtype=np.float32), cfg)
+        return _sector_planes(np.asarray(points), cfg)
     raise ValueError(f"unknown ground method {cfg.method!r} (expected sectors, z or none)")
 
 
@@ -111,9 +110,15 @@ def _polar_bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig) -> np.ndarray:
 
 
 def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
-    from ._native import ground_heights, ground_seed_sums, ground_walk
+    from ._native import ground_heights, ground_seed_sums, ground_walk, xyz_columns
 
-    x, y, z = (np.ascontiguousarray(p[:, d]) for d in range(3))
+    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+        x, y, z = np.empty((3, len(p)), np.float32)  # the columns in one pass
+        xyz_columns(p, x, y, z)
+    else:
+        # float32 is ample for heights and halves the memory traffic; the plane sums are float64
+        p = np.asarray(p[:, :3], dtype=np.float32)
+        x, y, z = (np.ascontiguousarray(p[:, d]) for d in range(3))
     edges = _ring_edges(cfg)
     nb = cfg.n_rings * cfg.n_sectors
     b = _polar_bins(x, y, cfg)

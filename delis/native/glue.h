@@ -118,6 +118,7 @@ PyObject *py_ground_walk(PyObject *self, PyObject *args);        /* ground.c */
 PyObject *py_mount_sample(PyObject *self, PyObject *args);       /* ground.c */
 PyObject *py_finite_shift(PyObject *self, PyObject *args);       /* ground.c */
 PyObject *py_crop_rows(PyObject *self, PyObject *args);         /* ground.c */
+PyObject *py_xyz_columns(PyObject *self, PyObject *args);       /* ground.c */
 PyObject *py_fit_boxes_labels(PyObject *self, PyObject *args);   /* boxes.c */
 PyObject *py_lshape_scores(PyObject *self, PyObject *args);      /* boxes.c */
 PyObject *py_tree_raw(PyObject *self, PyObject *args);           /* trees.c */

@@ -298,3 +298,33 @@ fail:
     release_args(&A);
     return NULL;
 }
+
+/* xyz_columns(points, x, y, z): the columns 0, 1, 2 of points (n, >=3) float32 into x y z (n,)
+ * float32, in one pass (numpy's three ascontiguousarray copies of the strided columns). */
+PyObject *py_xyz_columns(PyObject *self, PyObject *args) {
+    PyObject *o_p, *o_x, *o_y, *o_z;
+    args_t A = {"xyz_columns", 0};
+    if (!PyArg_ParseTuple(args, "OOOO", &o_p, &o_x, &o_y, &o_z)) return NULL;
+    Py_ssize_t n, c;
+    const float *p = point_rows(&A, o_p, &n, &c);
+    Py_buffer *bx, *by, *bz;
+    if (!p || !(bx = arg(&A, o_x, F32, 1, "x")) || !(by = arg(&A, o_y, F32, 1, "y")) ||
+        !(bz = arg(&A, o_z, F32, 1, "z")))
+        goto fail;
+    if (bx->len != n * 4 || by->len != n * 4 || bz->len != n * 4) {
+        PyErr_SetString(PyExc_ValueError, "xyz_columns: array sizes do not agree");
+        goto fail;
+    }
+    {
+        float *x = (float *)bx->buf, *y = (float *)by->buf, *z = (float *)bz->buf;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const float *q = p + i * c;
+            x[i] = q[0], y[i] = q[1], z[i] = q[2];
+        }
+    }
+    release_args(&A);
+    Py_RETURN_NONE;
+fail:
+    release_args(&A);
+    return NULL;
+}

@@ -43,6 +43,7 @@ static PyMethodDef methods[] = {
     {"ground_walk", py_ground_walk, METH_VARARGS, "The sector planes' walk outward, ring by ring (delis/ground.py)."},
     {"mount_sample", py_mount_sample, METH_VARARGS, "The counts and road heights of the mounting's sample (delis/ground.py)."},
     {"finite_shift", py_finite_shift, METH_VARARGS, "The finite points of a scan, and the scan shifted in z (delis/pipeline.py)."},
+    {"xyz_columns", py_xyz_columns, METH_VARARGS, "The x, y and z columns of points, in one pass (delis/ground.py)."},
     {"crop_rows", py_crop_rows, METH_VARARGS, "The range crop's kept points, as the segmenter's float64 rows (delis/crop.py)."},
     {"lexsort_groups", py_lexsort_groups, METH_VARARGS, "Indices sorted by group, then key (numpy's lexsort)."},
     {"cluster_means", py_cluster_means, METH_VARARGS, "Per-cluster means, numpy's bincount sums (see delis/clusters.py)."},

@@ -17,6 +17,9 @@ def test_sector_ground_equals_the_numpy_reference_on_synthetic_scans(seed):
         got = ground_mask(p, cfg)
         assert got.dtype == bool and got.shape == (len(p),)
         assert np.array_equal(got, _sector_planes_reference(p, cfg))
+        # float64 and strided points take numpy's copies of the columns: the same mask
+        assert np.array_equal(ground_mask(p.astype(np.float64), cfg), got)
+        assert np.array_equal(ground_mask(p[:, :3], cfg), got)
 
 
 @pytest.mark.slow
