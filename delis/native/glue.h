@@ -5,13 +5,14 @@
  *
  * A plain CPython extension (no numpy headers): importing it costs nothing measurable, which
  * matters when shell loops start `delis` once per scan. The kernels live by domain:
- * segment.c (the radius-graph union-finds, splinter absorption), ground.c (the sector ground),
+ * segment.c (the radius-graph union-finds, splinter absorption), ground.c (the sector ground,
+ * and the scan's first passes: the mounting's sample, the finite check and shift, the crop),
  * boxes.c (the min-area box fit, the L-shape criterion), trees.c (the shape model's trees),
- * groups.c (the sort by group of the resampling), context.c (the clusters' scan context),
- * angles.c (the azimuth and elevation bins of the ground and the context), net.c (the numpy
- * PointNet's bias, ReLU and max-pool, the shape features' moments);
- * module.c holds the method table. Their numpy
- * references are delis/native/reference.py. */
+ * groups.c (the sort by group of the resampling, the clustered points' rows), context.c (the
+ * clusters' scan context), angles.c (the azimuth and elevation bins of the ground and the
+ * context, the ground's polar bins), net.c (the numpy PointNet's bias, ReLU and max-pool, the
+ * shape features' moments); module.c holds the method table. Their numpy references are
+ * delis/native/reference.py, or a *_numpy function beside the caller. */
 #ifndef DELIS_NATIVE_GLUE_H
 #define DELIS_NATIVE_GLUE_H
 

@@ -1,5 +1,7 @@
-/* The sector ground's kernels of delis._native (delis/ground.py): per-bin seed sums and the
- * ground mask from the planes. */
+/* The sector ground's kernels of delis._native (delis/ground.py): per-bin seed sums, the walk
+ * outward and the ground mask from the planes; and the scan's first passes over its (n, >=3)
+ * float32 points: the mounting's sample, the finite check with the shifted copy
+ * (delis/pipeline.py), the range crop into the segmenter's rows (delis/crop.py), the columns. */
 #include "glue.h"
 
 /* ground_seed_sums(x, y, z, bins, nb, n_lowest, seed_band, sums)
