@@ -55,6 +55,15 @@ static inline int near_edge(double v, double eps) {
     return (f < eps) | (f > 1.0 - eps);
 }
 
+/* The bin of an angle value v = (atan2 + offset) * scale (NaN: not finite) among n per turn, as
+ * numpy's astype(int64) % n gives it; *u 1 where numpy must decide: v NaN or within eps of an edge. */
+static inline int64_t turn_bin(double v, Py_ssize_t n, double eps, int *u) {
+    double w = fmax(v, 0.0); /* fmax(NaN, 0) is 0 */
+    int64_t b = (int64_t)w;
+    *u = (v != v) | near_edge(w, eps);
+    return b >= n ? b - n : b; /* w <= n (1 + 1e-7): one turn over at most */
+}
+
 /* The buffers both kernels take: two float32 inputs a b (m,), out (m,) int64 and unsure (m,)
  * uint8, into b[0..3]; their length m, or -1 with the error set (named after the kernel). */
 static Py_ssize_t bin_buffers(args_t *A, PyObject *oa, PyObject *ob, PyObject *oo, PyObject *ou, const char *na,
@@ -99,11 +108,8 @@ PyObject *py_azimuth_bins(PyObject *self, PyObject *args) {
             int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
             angles(y + s0, x + s0, v, len, offset, scale);
             for (int i = 0; i < len; i++) {
-                int odd = v[i] != v[i];
-                double w = fmax(v[i], 0.0); /* fmax(NaN, 0) is 0 */
-                int64_t b = (int64_t)w;
-                out[s0 + i] = b >= n ? b - n : b; /* w <= n (1 + 1e-7): one turn over at most */
-                int u = odd | near_edge(w, eps);
+                int u;
+                out[s0 + i] = turn_bin(v[i], n, eps, &u);
                 unsure[s0 + i] = (uint8_t)u;
                 count += u;
             }
@@ -207,13 +213,11 @@ PyObject *py_polar_bins(PyObject *self, PyObject *args) {
             angles(y + s0, x + s0, v, len, offset, scale);
             ring_values(x + s0, y + s0, q, len, mr, fr);
             for (int i = 0; i < len; i++) {
-                int odd = (v[i] != v[i]) | !(q[i] < big); /* NaN fails q < big */
-                int64_t ring = odd ? 0 : (int64_t)q[i];
+                int far = !(q[i] < big), u; /* NaN fails q < big */
+                int64_t ring = far ? 0 : (int64_t)q[i];
                 ring = ring < nr - 1 ? ring : nr - 1;
-                double w = fmax(v[i], 0.0); /* fmax(NaN, 0) is 0 */
-                int64_t s = (int64_t)w;
-                out[s0 + i] = ring * n + (s >= n ? s - n : s);
-                int u = odd | near_edge(w, eps);
+                out[s0 + i] = ring * n + turn_bin(v[i], n, eps, &u);
+                u |= far;
                 unsure[s0 + i] = (uint8_t)u;
                 count += u;
             }
