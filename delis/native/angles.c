@@ -58,7 +58,7 @@ static inline int near_edge(double v, double eps) {
 /* The bin of an angle value v = (atan2 + offset) * scale (NaN: not finite) among n per turn, as
  * numpy's astype(int64) % n gives it; *u 1 where numpy must decide: v NaN or within eps of an edge. */
 static inline int64_t turn_bin(double v, Py_ssize_t n, double eps, int *u) {
-    double w = fmax(v, 0.0); /* fmax(NaN, 0) is 0 */
+    double w = v > 0.0 ? v : 0.0; /* NaN and -0.0 give 0 (fmax was a call into libm) */
     int64_t b = (int64_t)w;
     *u = (v != v) | near_edge(w, eps);
     return b >= n ? b - n : b; /* w <= n (1 + 1e-7): one turn over at most */
@@ -155,7 +155,8 @@ PyObject *py_elevation_rows(PyObject *self, PyObject *args) {
             angles(z + s0, rb + s0, v, len, -low / deg, deg / step);
             for (int i = 0; i < len; i++) {
                 int odd = v[i] != v[i];
-                double w = fmin(fmax(v[i], 0.0), top + 0.5); /* fmax(NaN, 0) is 0 */
+                double w = v[i] > 0.0 ? v[i] : 0.0; /* NaN and -0.0 give 0 */
+                w = w < top + 0.5 ? w : top + 0.5;
                 int u = odd | ((w > 1.0 - eps) & (w < top + eps) & near_edge(w, eps));
                 out[s0 + i] = (int64_t)w;
                 unsure[s0 + i] = (uint8_t)u;
