@@ -40,15 +40,35 @@ PyObject *py_ground_sums(PyObject *self, PyObject *args) {
         double *lpr = (double *)malloc(sizeof(double) * (size_t)nb);
         if (!low || !cnt || !lpr) { free(low); free(cnt); free(lpr); PyErr_NoMemory(); goto fail; }
         Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t i = 0; i < n; i++) {
-            int64_t c = b[i];
-            float v = z[i], *l = low + c * k;
-            int64_t m = cnt[c] < k ? cnt[c] : k;
-            cnt[c]++;
-            if (m == k && !(v < l[k - 1])) continue;
-            int64_t j = m == k ? k - 1 : m; /* insertion into the sorted run */
-            while (j > 0 && l[j - 1] > v) { l[j] = l[j - 1]; j--; }
-            l[j] = v;
+        int finite = 1;
+        for (Py_ssize_t i = 0; i < n; i++) finite &= isfinite(z[i]) != 0;
+        if (finite) {
+            /* Each bin's k lowest, ascending, padded with inf: v goes in by min and max alone
+             * (l[j] becomes min(l[j], max(l[j - 1], v)), l[0] min(l[0], v)), with no branch on
+             * where it lands. The same k lowest as the insertion below, in the same order. */
+            for (Py_ssize_t q = 0; q < nb * k; q++) low[q] = INFINITY;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                int64_t c = b[i];
+                float v = z[i], *l = low + c * k;
+                cnt[c]++;
+                if (!(v < l[k - 1])) continue;
+                for (int64_t j = k - 1; j > 0; j--) {
+                    float a = l[j - 1] > v ? l[j - 1] : v;
+                    l[j] = l[j] < a ? l[j] : a;
+                }
+                l[0] = l[0] < v ? l[0] : v;
+            }
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++) {
+                int64_t c = b[i];
+                float v = z[i], *l = low + c * k;
+                int64_t m = cnt[c] < k ? cnt[c] : k;
+                cnt[c]++;
+                if (m == k && !(v < l[k - 1])) continue;
+                int64_t j = m == k ? k - 1 : m; /* insertion into the sorted run */
+                while (j > 0 && l[j - 1] > v) { l[j] = l[j - 1]; j--; }
+                l[j] = v;
+            }
         }
         for (Py_ssize_t c = 0; c < nb; c++) {
             int64_t m = cnt[c] < k ? cnt[c] : k;

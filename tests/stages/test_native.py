@@ -277,6 +277,23 @@ def test_ground_seed_sums_are_numpys_to_the_bit(n_lowest):
     assert np.array_equal(sums, ref.ground_seed_sums(x, y, z, b, nb, n_lowest, cfg.seed_band))
 
 
+def test_ground_seed_sums_with_a_nan_height_keep_the_other_bins():
+    """A height that is not finite sends the kernel to its insertion per point instead of the
+    min-max one: every other bin's sums stay the same."""
+    from delis.ground import GroundConfig
+
+    cfg = GroundConfig()
+    x, y, z, b, nb = _ground_inputs(synthetic_scan(4), cfg)
+    empty = int(np.flatnonzero(np.bincount(b, minlength=nb) == 0)[0])
+    want, got = np.empty((nb, 9)), np.empty((nb, 9))
+    _native.ground_seed_sums(x, y, z, b, nb, 10, 0.2, want)
+    x2, y2 = np.r_[x, np.float32(1)], np.r_[y, np.float32(1)]
+    z2, b2 = np.r_[z, np.float32(np.nan)], np.r_[b, empty]
+    _native.ground_seed_sums(x2, y2, z2, b2, nb, 10, 0.2, got)
+    others = np.arange(nb) != empty
+    assert np.array_equal(got[others], want[others]) and want[others, 0].sum() > 1000
+
+
 def test_ground_heights_are_numpys_to_the_bit():
     from delis.ground import GroundConfig
 
