@@ -412,6 +412,27 @@ def test_cluster_rows_are_numpys_to_the_bit():
 
 
 @pytest.mark.realdata
+def test_the_camera_crop_keeps_the_points_in_view_only(object_root):
+    """The camera crop takes crop_points' numpy path: a real scan's clusters with it are the
+    points in the image, and fewer than without it."""
+    import dataclasses
+
+    from delis.calib import in_camera_view
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig, segment_scan
+
+    scan = open_input(str(object_root))[0]
+    cfg = PipelineConfig()
+    fov = dataclasses.replace(cfg, crop=dataclasses.replace(cfg.crop, camera_fov=True))
+    segs = segment_scan(scan, fov)
+    all_round, in_view = segment_scan(scan, cfg).labels >= 0, segs.labels >= 0
+    assert 0 < in_view.sum() < all_round.sum()
+    # the crop sees the scan as the stages do: shifted in z by the mounting's offset
+    dz = 0.0 if segs.z_offset is None else float(segs.z_offset)
+    assert in_camera_view(scan.points[in_view, :3] + np.float32([0, 0, dz]), scan.calib).all()
+
+
+@pytest.mark.realdata
 def test_sector_ground_is_the_numpy_reference_on_a_real_scan(object_root):
     from delis.ground import GroundConfig, ground_mask
 
