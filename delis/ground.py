@@ -193,7 +193,7 @@ def mounting(points: np.ndarray, max_range: float = 60.0) -> Mounting:
     :data:`MOUNT_STEP`-th point within :data:`MOUNT_RING` metres (BEV), the densest
     :data:`MOUNT_BIN` m layer of z (the road: near the sensor it holds more returns than any
     wall, car side or kerb, which spread over many layers), then the median of the points within
-    :data:`MOUNT_BAND` of it. Some 0.3 ms per 120k-point scan. On the 25 KITTI object frames and
+    :data:`MOUNT_BAND` of it. Some 0.1 ms per 120k-point scan (the sample compiled). On the 25 KITTI object frames and
     the 108 scans of raw drive 0001 it finds 1.60 to 1.83 m (the HDL-64E is 1.73 m up).
     """
     n, n_far, n_near, zz = _mount_sample(points, max_range)

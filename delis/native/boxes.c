@@ -2,6 +2,8 @@
  * heading search's criterion (delis/boxes.py). */
 #include "glue.h"
 
+#include <float.h>
+
 static inline double cross(const double *o, const double *a, const double *b) {
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
 }
@@ -84,10 +86,8 @@ DEFINE_SORT(sort_xy, pt_t, less_xy)
  * uint64 and b (n,) pt_t are scratch. */
 static void sort_xy_radix(pt_t *a, pt_t *tmp, size_t n, uint64_t *key, uint64_t *ktmp, pt_t *b) {
     int exact = n >= 128 && (uint64_t)n < ((uint64_t)1 << 32);
-    for (size_t i = 0; exact && i < n; i++) {
-        float f = (float)a[i].x;
-        exact = (double)f == a[i].x && a[i].y == a[i].y;
-    }
+    for (size_t i = 0; exact && i < n; i++) /* (a double past float's range may not be cast) */
+        exact = fabs(a[i].x) <= FLT_MAX && (double)(float)a[i].x == a[i].x && a[i].y == a[i].y;
     if (!exact) {
         sort_xy(a, tmp, n);
         return;
