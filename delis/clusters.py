@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .geometry import fit_boxes, xyz_rows
+from .geometry import fit_boxes, float32_rows, xyz_rows
 from .sample import SampleConfig, normalize, resample_indices
 
 if TYPE_CHECKING:
@@ -67,7 +67,7 @@ def _clustered(points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.n
     int64, in point order. One compiled pass for float32 points (``delis._native.cluster_rows``);
     :func:`_clustered_numpy` is its definition."""
     p = np.asarray(points)
-    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+    if float32_rows(p):
         from ._native import cluster_rows
 
         q, lv = np.empty((len(p), 3)), np.empty(len(p), np.int64)

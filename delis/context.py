@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .angles import azimuth_bins, elevation_rows
-from .geometry import xyz_rows
+from .geometry import float32_rows, xyz_rows
 
 CONTEXT_NAMES: tuple[str, ...] = ("has_context", "occluded", "bottom_above_ground", "rings", "azimuth_span",
                                   "range", "log_points")
@@ -118,16 +118,12 @@ def context_features(points: np.ndarray, labels: np.ndarray, ground: np.ndarray 
     return out
 
 
-def _compiled_rows(pts: np.ndarray) -> bool:
-    return pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] >= 3 and pts.flags.c_contiguous
-
-
 def _range_points(pts: np.ndarray, g: np.ndarray, labels: np.ndarray):
     """The range image's points: (idx, x, y, z, rb, ri, lab) of the points not ground whose
     coordinates are finite and that lie over 0.5 m from the sensor; rb, ri their distances in BEV
     and in 3D (float32), lab (int64) their clusters. Compiled in one pass for float32 points
     (``delis._native.context_points``); :func:`_range_points_numpy` is its definition."""
-    if not _compiled_rows(pts):
+    if not float32_rows(pts):
         return _range_points_numpy(pts, g, labels)
     from ._native import context_points
 
@@ -160,7 +156,7 @@ def _ground_points(pts: np.ndarray, g: np.ndarray):
     """(x, y, z) float32 of every 4th ground point (plenty for a mean height) whose coordinates
     are finite; compiled for float32 points (``delis._native.ground_sample``), else
     :func:`_ground_points_numpy`, its definition."""
-    if not _compiled_rows(pts):
+    if not float32_rows(pts):
         return _ground_points_numpy(pts, g)
     from ._native import ground_sample
 

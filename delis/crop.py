@@ -8,6 +8,7 @@ import numpy as np
 
 from .errors import CalibError
 from .calib import KITTI_IMAGE_SIZE, Calib
+from .geometry import float32_rows
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ def crop_points(points: np.ndarray, drop: np.ndarray, cfg: CropConfig = CropConf
     for float32 points without the camera crop (``delis._native.crop_rows``, numpy's comparisons);
     :func:`crop_points_numpy` is its definition."""
     p = np.asarray(points)
-    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous and not cfg.camera_fov:
+    if float32_rows(p) and not cfg.camera_fov:
         from ._native import crop_rows
 
         kept, xyz = np.empty(len(p), np.int64), np.empty((len(p), 3))

@@ -13,6 +13,13 @@ import numpy as np
 BOX_FIELDS = ("x", "y", "z", "l", "w", "h", "yaw")
 
 
+def float32_rows(points: np.ndarray) -> bool:
+    """Whether ``points`` are the (N, >=3) float32 C-contiguous rows that the compiled passes over
+    a scan take (``point_rows`` in delis/native/glue.c); other points take their numpy paths."""
+    return (points.dtype == np.float32 and points.ndim == 2 and points.shape[1] >= 3
+            and points.flags.c_contiguous)
+
+
 def xyz_rows(points: np.ndarray, idx: np.ndarray, dtype) -> np.ndarray:
     """``points[idx, :3]`` as ``dtype`` (N, 3): the same values, by ``np.take`` of whole rows, some
     ten times faster than numpy's fancy indexing with a slice (0.05 against 0.5 ms for 60k rows)."""

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .angles import _edge, azimuth_bins, azimuth_bins_numpy
+from .geometry import float32_rows
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,7 @@ def _polar_bins(x: np.ndarray, y: np.ndarray, cfg: GroundConfig) -> np.ndarray:
 def _sector_planes(p: np.ndarray, cfg: GroundConfig) -> np.ndarray:
     from ._native import ground_heights, ground_seed_sums, ground_walk, xyz_columns
 
-    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+    if float32_rows(p):
         x, y, z = np.empty((3, len(p)), np.float32)  # the columns in one pass
         xyz_columns(p, x, y, z)
     else:
@@ -215,7 +216,7 @@ def _mount_sample(points: np.ndarray, max_range: float):
     compiled for float32 points (``delis._native.mount_sample``, the same arithmetic)."""
     lo, hi = MOUNT_RING
     p = np.asarray(points)
-    if p.dtype == np.float32 and p.ndim == 2 and p.shape[1] >= 3 and p.flags.c_contiguous:
+    if float32_rows(p):
         from ._native import mount_sample
 
         zz = np.empty(len(p) // MOUNT_STEP + 1, np.float32)

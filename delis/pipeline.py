@@ -19,6 +19,7 @@ from .config import PipelineConfig
 from .context import context_features
 from .crop import crop_points
 from .errors import InputError
+from .geometry import float32_rows
 from .ground import ground_mask, mount_offset, mounting
 from .io.base import Scan
 from .io.segments import Segments
@@ -125,7 +126,7 @@ def _finite_shifted(pts: np.ndarray, dz: float):
     |y| and |z| are at most :data:`MAX_REACH` (False for NaN and inf too); the shifted points are
     a copy (``pts`` itself when dz is 0). Compiled in one pass for float32 points
     (``delis._native.finite_shift``); :func:`_finite_shifted_numpy` is its definition."""
-    if pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] >= 3 and pts.flags.c_contiguous:
+    if float32_rows(pts):
         from ._native import finite_shift
 
         finite = np.empty(len(pts), bool)
