@@ -64,6 +64,22 @@ static inline int64_t turn_bin(double v, Py_ssize_t n, double eps, int *u) {
     return b >= n ? b - n : b; /* w <= n (1 + 1e-7): one turn over at most */
 }
 
+/* The sector bins of one chunk (len <= CHUNK) of points, as azimuth_bins gives them (offset, scale,
+ * n, eps as there): out (len,) int64 the bins, unsure (len,) uint8; returns the unsure count. */
+static Py_ssize_t sector_chunk(const float *x, const float *y, int len, double offset, double scale, Py_ssize_t n,
+                               double eps, int64_t *out, uint8_t *unsure) {
+    double v[CHUNK];
+    Py_ssize_t count = 0;
+    angles(y, x, v, len, offset, scale);
+    for (int i = 0; i < len; i++) {
+        int u;
+        out[i] = turn_bin(v[i], n, eps, &u);
+        unsure[i] = (uint8_t)u;
+        count += u;
+    }
+    return count;
+}
+
 /* The buffers both kernels take: two float32 inputs a b (m,), out (m,) int64 and unsure (m,)
  * uint8, into b[0..3]; their length m, or -1 with the error set (named after the kernel). */
 static Py_ssize_t bin_buffers(args_t *A, PyObject *oa, PyObject *ob, PyObject *oo, PyObject *ou, const char *na,
@@ -102,17 +118,10 @@ PyObject *py_azimuth_bins(PyObject *self, PyObject *args) {
         const float *x = (const float *)b[0]->buf, *y = (const float *)b[1]->buf;
         int64_t *out = (int64_t *)b[2]->buf;
         uint8_t *unsure = (uint8_t *)b[3]->buf;
-        double v[CHUNK];
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
             int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
-            angles(y + s0, x + s0, v, len, offset, scale);
-            for (int i = 0; i < len; i++) {
-                int u;
-                out[s0 + i] = turn_bin(v[i], n, eps, &u);
-                unsure[s0 + i] = (uint8_t)u;
-                count += u;
-            }
+            count += sector_chunk(x + s0, y + s0, len, offset, scale, n, eps, out + s0, unsure + s0);
         }
         Py_END_ALLOW_THREADS
     }
@@ -206,21 +215,19 @@ PyObject *py_polar_bins(PyObject *self, PyObject *args) {
         int64_t *out = (int64_t *)b[2]->buf;
         uint8_t *unsure = (uint8_t *)b[3]->buf;
         const float mr = (float)max_range, fr = (float)nr, big = 9.2e18f; /* under 2^63 */
-        double v[CHUNK];
         float q[CHUNK];
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t s0 = 0; s0 < m; s0 += CHUNK) {
             int len = (int)(m - s0 < CHUNK ? m - s0 : CHUNK);
-            angles(y + s0, x + s0, v, len, offset, scale);
+            count += sector_chunk(x + s0, y + s0, len, offset, scale, n, eps, out + s0, unsure + s0);
             ring_values(x + s0, y + s0, q, len, mr, fr);
-            for (int i = 0; i < len; i++) {
-                int far = !(q[i] < big), u; /* NaN fails q < big */
+            for (int i = 0; i < len; i++) { /* the chunk's sectors are still in the cache */
+                int far = !(q[i] < big); /* NaN fails q < big */
                 int64_t ring = far ? 0 : (int64_t)q[i];
                 ring = ring < nr - 1 ? ring : nr - 1;
-                out[s0 + i] = ring * n + turn_bin(v[i], n, eps, &u);
-                u |= far;
-                unsure[s0 + i] = (uint8_t)u;
-                count += u;
+                out[s0 + i] += ring * n;
+                count += far & !unsure[s0 + i];
+                unsure[s0 + i] |= (uint8_t)far;
             }
         }
         Py_END_ALLOW_THREADS
