@@ -35,7 +35,8 @@ _WHERE = {
     # training: labels, training sets, fitting
     "gt_crops": "delis.evaluate.labelling", "label_clusters": "delis.evaluate.labelling",
     "object_classes": "delis.evaluate.labelling", "BACKGROUND": "delis.evaluate.labelling",
-    "OBJECT": "delis.evaluate.labelling", "SEMANTIC_HARD": "delis.evaluate.labelling", "KIND_NAMES": "delis.evaluate.labelling",
+    "OBJECT": "delis.evaluate.labelling", "UNLABELLED": "delis.evaluate.labelling",
+    "SEMANTIC_HARD": "delis.evaluate.labelling", "KIND_NAMES": "delis.evaluate.labelling",
     "load_data": "delis.train.dataset", "TrainConfig": "delis.train.network", "train_model": "delis.train.network",
     "split_train_val": "delis.train.network", "point_set_features": "delis.train.shape",
     "cluster_file_features": "delis.train.shape", "SHAPE_PARAMS": "delis.train.shape",

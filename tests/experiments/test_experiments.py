@@ -404,3 +404,33 @@ def test_the_benchmarks_pin_themselves_to_one_core():
             pin_cpu(10_000)
     finally:
         os.sched_setaffinity(0, allowed)
+
+
+def test_self_training_takes_only_sure_unlabelled_segments_of_the_training_folds(prepared):
+    from delis.experiments import _lib as L
+    from delis.experiments.selftrain import pseudo_labels, unlabelled_rows
+
+    rows, cls = pseudo_labels(np.array([[0.96, 0.02, 0.01, 0.01], [0.5, 0.3, 0.1, 0.1], [0.0, 0.0, 0.05, 0.95]]),
+                              0.95)
+    assert rows.tolist() == [0, 2] and cls.tolist() == [0, 3]
+    rows, cls = pseudo_labels(np.array([[0.96, 0.02, 0.01, 0.01], [0.0, 0.0, 0.05, 0.95]]), 0.9, misc=False)
+    assert rows.tolist() == [0] and cls.tolist() == [0]
+    held = {prepared[0].fold}
+    U = unlabelled_rows(prepared, held)
+    n = sum(int((d.labels_kind == L.UNLABELLED).sum()) for d in prepared if d.fold not in held)
+    assert U.shape == (n, len(L.SHAPE_FEATURES)) and n > 0
+    assert len(unlabelled_rows(prepared, {d.fold for d in prepared})) == 0
+
+
+def test_self_training_threshold_is_chosen_on_the_other_folds(prepared):
+    from delis.experiments.selftrain import nested_tau
+
+    perfect = {d.key: _perfect(d) for d in prepared}
+    misc = {d.key: np.tile([0.0, 0.0, 0.0, 1.0], (len(d.boxes), 1)) for d in prepared}
+    out, chosen, overall = nested_tau(prepared, {None: misc, (0.9, True): perfect})
+    assert set(chosen) == {d.fold for d in prepared} and set(chosen.values()) == {(0.9, True)} and overall == (0.9, True)
+    assert all(np.array_equal(out[d.key], perfect[d.key]) for d in prepared)
+    # a fold's own scans do not vote: with the perfect names on one fold only, that fold keeps none
+    only = {d.key: (perfect if d is prepared[0] else misc)[d.key] for d in prepared}
+    _, chosen, _ = nested_tau(prepared, {None: misc, (0.9, True): only})
+    assert chosen[prepared[0].fold] is None and chosen[prepared[1].fold] == (0.9, True)

@@ -1,0 +1,126 @@
+"""Self-training of the shape trees on the clusters nobody labelled, measured held out.
+
+Every raw drive, tracking sequence and object frame is labelled only in the camera's view; the
+segments outside it (``UNLABELLED`` in :mod:`delis.evaluate.labelling`) are thousands of clusters
+with no class. For each held-out fold group, :func:`run_selftrain_lodo`:
+
+1. trains the fold's trees as :func:`.training.run_shape_lodo` does (the teacher);
+2. names the unlabelled segments of the fold's *training* scans with them, and keeps those named
+   with a probability of at least ``tau`` (the pseudo-labels; never a segment of the held-out fold);
+3. trains the trees again on the labelled rows and the pseudo-labelled ones (each of ``weight``),
+   and predicts the held-out fold with them (the student).
+
+One run gives the student's out-of-fold predictions for every variant of :data:`VARIANTS`; the
+variant of a held-out fold is then chosen on the other folds only (:func:`nested_tau`, the rule
+of :func:`.selection.choose_weights`), "no self-training" among the choices.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import _lib as L
+from .folds import kept_out, on_folds, per_fold_group
+from .metrics import evaluate
+from .selection import within_budget
+from .training import scan_shape_features, shape_training, thesis_shape_rows
+
+#: The variants tried: (the teacher's class probability a pseudo-label needs, whether segments
+#: named Misc are pseudo-labelled too), and the weight of a pseudo-labelled row against a labelled
+#: one. The first three and the weight were fixed before any figure was seen (0.95-0.8 spans what
+#: self-training papers use; the weight halves the pull of rows that may be wrong); the fourth was
+#: added after them, when nine in ten of their pseudo-labels were Misc and the pedestrians and
+#: cyclists named fell (docs/results/self_training.md).
+VARIANTS = ((0.95, True), (0.9, True), (0.8, True), (0.9, False))
+PSEUDO_WEIGHT = 0.5
+
+
+def variant_name(v) -> str:
+    """A variant's name in the tables: its threshold, and "objects only" without Misc pseudo-labels."""
+    tau, misc = v
+    return f"{tau}" + ("" if misc else " objects only")
+
+
+def unlabelled_rows(real, hold_out: set[str]) -> np.ndarray:
+    """(n, F) shape features of the unlabelled segments of the scans outside ``hold_out``."""
+    X = [scan_shape_features(d)[d.labels_kind == L.UNLABELLED] for d in real if d.fold not in hold_out]
+    return np.concatenate(X) if X else np.zeros((0, len(L.SHAPE_FEATURES)))
+
+
+def pseudo_labels(probs: np.ndarray, tau: float, misc: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(rows kept, their class ids): the rows whose highest class probability reaches ``tau``
+    (without ``misc``, only those whose class is not Misc)."""
+    probs = np.asarray(probs)
+    cls = probs.argmax(1)
+    keep = probs.max(1) >= tau
+    if not misc:
+        keep &= cls != L.CLASSES.index("Misc")
+    return np.flatnonzero(keep), cls[keep]
+
+
+def run_selftrain_lodo(real, fr, seed: int, stage: str, pred_cache: Path, thesis=None, log=None,
+                       variants=VARIANTS, weight: float = PSEUDO_WEIGHT) -> dict[tuple, dict[str, np.ndarray]]:
+    """{variant: {source/frame: the student's probabilities}} for every real scan (steps 1-3 above),
+    each from trees that never saw its fold; the teacher is :func:`.training.run_shape_lodo`'s."""
+    log = log or (lambda m: None)
+    extra = thesis_shape_rows(thesis)
+    spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
+            "folds": sorted({d.fold for d in real}), "variants": [list(v) for v in variants], "w": weight,
+            "thesis": extra is not None}
+    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+
+    def fit(group):
+        t = time.time()
+        held = kept_out(real, group, fr.train_drives, seed)
+        X, y, w = shape_training(real, held, extra=extra)
+        teacher = L.train_shape_model(X, y, L.CLASSES, seed=seed, sample_weight=w)
+        U = unlabelled_rows(real, held)
+        pu = teacher.predict_proba(U)
+        out = {}
+        for vi, (tau, misc) in enumerate(variants):
+            rows, cls = pseudo_labels(pu, tau, misc)
+            student = L.train_shape_model(np.r_[X, U[rows]], np.r_[y, cls], L.CLASSES, seed=seed,
+                                          sample_weight=np.r_[w, np.full(len(rows), weight)])
+            counts = np.bincount(cls, minlength=len(L.CLASSES))
+            log(f"selftrain: fold {'+'.join(group)}: {variant_name((tau, misc))}: {len(rows)} of {len(U)} unlabelled "
+                + str({c: int(n) for c, n in zip(L.CLASSES, counts)}))
+            out.update({f"{vi}|{d.key}": student.predict_proba(scan_shape_features(d))
+                        for d in real if d.fold in group})
+        log(f"selftrain: fold {'+'.join(group)} in {time.time() - t:.0f} s")
+        return out
+
+    flat = per_fold_group(real, fr, pred_cache / f"selftrain_{key}", fit, seed)
+    res: dict[tuple, dict[str, np.ndarray]] = {v: {} for v in variants}
+    for k, p in flat.items():
+        vi, scan = k.split("|", 1)
+        res[variants[int(vi)]][scan] = p
+    return res
+
+
+def choose_tau(real, combos: dict, folds: set[str]):
+    """The choice (None: no self-training, or a variant) with the most objects found and named at Misc
+    prior 0 and the false alarms within :data:`.selection.FA_BUDGET` on these folds' scans (the
+    first in the order of ``combos`` on a tie; None comes first)."""
+    best, best_n = None, -1
+    for tau, probs in combos.items():
+        rep = evaluate(real, on_folds(real, probs, folds), 0.0, ap=False)
+        n = sum(o["named"] for o in rep["objects"])
+        if within_budget(rep) and n > best_n:
+            best, best_n = tau, n
+    return best
+
+
+def nested_tau(real, combos: dict) -> tuple[dict, dict, object]:
+    """(probabilities with each fold's own choice, {fold: choice}, the choice on every fold):
+    ``combos`` {None or a variant: {scan: probabilities}}, each fold's choice made by :func:`choose_tau`
+    on the other folds' scans only."""
+    first = next(iter(combos.values()))
+    folds = sorted({d.fold for d in real if d.key in first})
+    chosen = {f: choose_tau(real, combos, set(folds) - {f}) for f in folds}
+    out = {d.key: combos[chosen[d.fold]][d.key] for d in real if d.key in first}
+    return out, chosen, choose_tau(real, combos, set(folds))

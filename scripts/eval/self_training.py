@@ -1,0 +1,88 @@
+"""What self-training the shape trees on the unlabelled segments adds, held out (delis.experiments.selftrain).
+
+    python scripts/eval/self_training.py          # docs/results/self_training.md (~15-25 min, less with eval_real's cache)
+
+The same folds, PointNet, weights and Misc prior rules as scripts/eval/eval_real.py (and its
+cache): only the trees change. Each row is the default's chain (PointNet weights chosen per fold,
+then the Misc prior chosen per fold) with the trees of that row; the last row chooses the
+variant per fold on the other folds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from delis.experiments import eval_real as er
+from delis.experiments.metrics import evaluate, headline_summary
+from delis.experiments.recipe import EvalRecipe
+from delis.experiments.report import command_line, pct, write_results
+from delis.experiments.selection import nested_prior, nested_weights
+from delis.experiments.selftrain import PSEUDO_WEIGHT, VARIANTS, nested_tau, run_selftrain_lodo, variant_name
+from delis.experiments.training import run_lodo, run_shape_lodo
+
+NAMED = ("Car", "Pedestrian", "Cyclist")
+
+
+def name(choice) -> str:
+    return "none" if choice is None else variant_name(choice)
+
+
+def row(name: str, s: dict) -> str:
+    f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    ap = s["car_bev_ap_r40"]
+    return (f"| {name} | {pct(s['named'], s['objects'])} | "
+            + " | ".join(pct(*s["by_class"][c]) for c in NAMED)
+            + f" | {f(s['fa_camera_per_scan'])} | {f(s['fa_360_per_scan'])} | {'-' if ap is None else f'{ap:.1f}'} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
+    ap.add_argument("--cache", default=None, help="eval_real's cache")
+    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
+    ap.add_argument("--no-results", action="store_true")
+    a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    recipe = EvalRecipe()
+    data = er.load(recipe, a.data, a.cache)
+    sources = set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
+    thesis = data.thesis if "thesis" in sources else None
+    real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
+    probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
+    teacher = run_shape_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
+    students = run_selftrain_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
+    n_folds = len({d.fold for d in real})
+    finals, lines = {}, []
+    for choice, shape in [(None, teacher)] + list(students.items()):
+        both = nested_weights(real, probs, shape)[0]
+        finals[choice] = nested_prior(real, both)[0]
+        s = headline_summary(evaluate(real, finals[choice], 0.0), n_folds)
+        lines.append(row("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
+    chosen_probs, chosen, overall = nested_tau(real, finals)
+    s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
+    lines.append(row("variant chosen per fold on the other folds", s))
+    body = "\n".join([
+        "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
+        "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
+        "the trees of each row. Pseudo-labels: the unlabelled segments (outside the camera's view) of each "
+        "fold's training scans that the fold's own trees (trained on the labelled rows, the teacher) name with a "
+        f"probability of at least the threshold, each weighing {PSEUDO_WEIGHT} against a labelled row; the held-out "
+        "fold's segments are never among them.", "",
+        "| trees | found and named | Car | Pedestrian | Cyclist | false alarms per scan (camera) | (360) "
+        "| Car BEV AP R40 |", "|---|---:|---:|---:|---:|---:|---:|---:|", *lines, "",
+        "variant per fold: " + ", ".join(f"{f} {name(c)}" for f, c in chosen.items())
+        + f"; on every fold: {name(overall)} (grid: none, " + ", ".join(map(variant_name, VARIANTS)) + ")"])
+    print(body)
+    if not a.no_results:
+        command = command_line("scripts/eval/self_training.py", argv)
+        data_line = f"{er.data_root(a.data)} ({len(real)} real scans in {n_folds} folds; stage key {data.stage})"
+        md = write_results("self_training", "Self-training the shape trees, held out", body, command, data_line)
+        print(f"[self_training] {md}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
