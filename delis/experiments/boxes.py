@@ -543,14 +543,14 @@ def fit_score(r: ScoreRecipe, root=None, write: str | None = None, overwrite: bo
     report["ap"] = {}
     for key, s in (("class probability", pcls), ("score (held out)", oof)):
         res = ap_of(frames, recs, [s[off[i]:off[i + 1]] for i in range(len(recs))])
-        report["ap"][key] = {st: {r: L.ap_summary(res, st, r) for r in ("R11", "R40")} for st in ("standard", "loose")}
+        report["ap"][key] = {st: {rk: L.ap_summary(res, st, rk) for rk in ("R11", "R40")} for st in ("standard", "loose")}
         for st in ("standard", "loose"):
-            for r in ("R11", "R40"):
-                sm = L.ap_summary(res, st, r)
+            for rk in ("R11", "R40"):
+                sm = L.ap_summary(res, st, rk)
                 f = lambda x: "--" if x is None else f"{x:.1f}"  # noqa: E731
                 cells = [" / ".join(f(sm[c][mm]) for mm in ("2d", "aos", "bev", "3d")) if c in sm else "no GT"
                          for c in SCORED]
-                print(f"| {key} | {st} | {r} | " + " | ".join(cells) + " |")
+                print(f"| {key} | {st} | {rk} | " + " | ".join(cells) + " |")
 
     # 2. the Misc prior's trade
     print("\n## The Misc prior (--misc-bias): named clusters in the image within 40 m, class only\n")
@@ -564,11 +564,11 @@ def fit_score(r: ScoreRecipe, root=None, write: str | None = None, overwrite: bo
         inb = np.concatenate([r["in_image"] & (r["range"] <= 40) for r in rb]) & np.isin(nm, SCORED)
         mt = np.concatenate([r["matched"] for r in rb])
         n_obj = found = 0
-        for f, r in zip(frames, rb):
+        for f, rec in zip(frames, rb):
             for t, box, k in zip(f["gt_types"], f["gt_boxes"], f["gt_clusters"]):
                 if t in SCORED and k != -2 and np.hypot(box[0], box[1]) <= 40:
                     n_obj += 1
-                    found += int(k >= 0 and r["names"][k] == t)
+                    found += int(k >= 0 and rec["names"][k] == t)
         res = ap_of(frames, rb, [r["p"] for r in rb])
         sm = L.ap_summary(res, "standard", "R11")
         apc = " / ".join("--" if c not in sm else f"{sm[c]['bev']:.1f}" for c in SCORED)
