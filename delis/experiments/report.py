@@ -89,6 +89,19 @@ def tables(rep: dict, prior: str | None = None) -> str:
     return "\n".join(lines)
 
 
+#: The head of :func:`summary_line`'s table (its first column names the variant).
+SUMMARY_HEAD = ("| {what} | found and named | Car | Pedestrian | Cyclist | false alarms per scan (camera) | (360) "
+                "| Car BEV AP R40 |\n|---|---:|---:|---:|---:|---:|---:|---:|")
+
+
+def summary_line(name: str, s: dict) -> str:
+    """One row of a variant's headline figures (:func:`delis.experiments.metrics.headline_summary`)."""
+    f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    ap = s["car_bev_ap_r40"]
+    return (f"| {name} | {pct(s['named'], s['objects'])} | " + " | ".join(pct(*s["by_class"][c]) for c in NAMED)
+            + f" | {f(s['fa_camera_per_scan'])} | {f(s['fa_360_per_scan'])} | {'-' if ap is None else f'{ap:.1f}'} |")
+
+
 def command_line(script: str, argv: list[str] | None) -> str:
     """``python <script> <args>`` as it was run (``argv``: sys.argv[1:] when None), shell-quoted."""
     args = sys.argv[1:] if argv is None else list(argv)

@@ -16,24 +16,14 @@ import sys
 from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
-from delis.experiments.report import command_line, pct, write_results
+from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
 from delis.experiments.selection import nested_prior, nested_weights
 from delis.experiments.selftrain import PSEUDO_WEIGHT, VARIANTS, nested_tau, run_selftrain_lodo, variant_name
 from delis.experiments.training import run_lodo, run_shape_lodo
 
-NAMED = ("Car", "Pedestrian", "Cyclist")
-
 
 def name(choice) -> str:
     return "none" if choice is None else variant_name(choice)
-
-
-def row(name: str, s: dict) -> str:
-    f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-    ap = s["car_bev_ap_r40"]
-    return (f"| {name} | {pct(s['named'], s['objects'])} | "
-            + " | ".join(pct(*s["by_class"][c]) for c in NAMED)
-            + f" | {f(s['fa_camera_per_scan'])} | {f(s['fa_360_per_scan'])} | {'-' if ap is None else f'{ap:.1f}'} |")
 
 
 def main(argv=None) -> int:
@@ -60,10 +50,10 @@ def main(argv=None) -> int:
         both = nested_weights(real, probs, shape)[0]
         finals[choice] = nested_prior(real, both)[0]
         s = headline_summary(evaluate(real, finals[choice], 0.0), n_folds)
-        lines.append(row("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
+        lines.append(summary_line("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
     chosen_probs, chosen, overall = nested_tau(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
-    lines.append(row("variant chosen per fold on the other folds", s))
+    lines.append(summary_line("variant chosen per fold on the other folds", s))
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
         "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
@@ -71,10 +61,13 @@ def main(argv=None) -> int:
         "fold's training scans that the fold's own trees (trained on the labelled rows, the teacher) name with a "
         f"probability of at least the threshold, each weighing {PSEUDO_WEIGHT} against a labelled row; the held-out "
         "fold's segments are never among them.", "",
-        "| trees | found and named | Car | Pedestrian | Cyclist | false alarms per scan (camera) | (360) "
-        "| Car BEV AP R40 |", "|---|---:|---:|---:|---:|---:|---:|---:|", *lines, "",
+        SUMMARY_HEAD.format(what="trees"), *lines, "",
         "variant per fold: " + ", ".join(f"{f} {name(c)}" for f, c in chosen.items())
-        + f"; on every fold: {name(overall)} (grid: none, " + ", ".join(map(variant_name, VARIANTS)) + ")"])
+        + f"; on every fold: {name(overall)} (grid: none, " + ", ".join(map(variant_name, VARIANTS)) + ")", "",
+        f"The variants but the last were fixed before any figure was seen; the last ({variant_name(VARIANTS[-1])}: "
+        "no Misc pseudo-labels) was added after them, when nine in ten of their pseudo-labels were Misc and fewer "
+        "pedestrians and cyclists were named, so its own row is not a clean held-out figure: the per-fold "
+        "choice's row is."])
     print(body)
     if not a.no_results:
         command = command_line("scripts/eval/self_training.py", argv)
