@@ -27,8 +27,9 @@ import numpy as np
 from . import _lib as L
 from .folds import kept_out, on_folds, per_fold_group
 from .metrics import evaluate
+from .prepare import split_points
 from .selection import within_budget
-from .training import scan_shape_features, shape_training, thesis_shape_rows
+from .training import predict, scan_shape_features, shape_training, thesis_shape_rows, train_fold, training_set
 
 #: The variants tried: (the teacher's class probability a pseudo-label needs, whether segments
 #: named Misc are pseudo-labelled too), and the weight of a pseudo-labelled row against a labelled
@@ -100,6 +101,62 @@ def run_selftrain_lodo(real, fr, seed: int, stage: str, pred_cache: Path, thesis
         vi, scan = k.split("|", 1)
         res[variants[int(vi)]][scan] = p
     return res
+
+
+#: The one variant the PointNet's self-training was measured with, fixed before its figure was seen
+#: (the trees' best row, docs/results/self_training.md): pseudo-labels of the three object classes
+#: at 0.9, each a training object like a labelled one (the PointNet's loss has class weights only).
+POINTNET_VARIANT = (0.9, False)
+
+
+def pseudo_clusters(real, hold_out: set[str], teacher, tau: float, misc: bool):
+    """ClusterSet of the unlabelled segments of the scans outside ``hold_out`` that the trees
+    ``teacher`` name with a probability of at least ``tau`` (:func:`pseudo_labels`), labelled so."""
+    parts = []
+    for d in real:
+        if d.fold in hold_out:
+            continue
+        unl = np.flatnonzero(d.labels_kind == L.UNLABELLED)
+        if not len(unl):
+            continue
+        rows, cls = pseudo_labels(teacher.predict_proba(scan_shape_features(d)[unl]), tau, misc)
+        idx = unl[rows]
+        pts = split_points(d.cl_points, d.cl_offsets)
+        parts.append(L.ClusterSet([pts[i] for i in idx], cls.astype(np.int64),
+                                  np.array([f"{d.source}:{d.frame}"] * len(idx), dtype=object),
+                                  np.array(["pseudo"] * len(idx), dtype=object), d.context[idx].astype(np.float32)))
+    return L.ClusterSet.concat(parts) if parts else None
+
+
+def run_selftrain_pointnet_lodo(real, sim, thesis, sources: set[str], r, fr, stage: str, pred_cache: Path,
+                                log=None, variant=POINTNET_VARIANT) -> dict[str, np.ndarray]:
+    """{source/frame: PointNet probabilities} for every real scan, each from a PointNet trained as
+    :func:`.training.run_lodo`'s on its fold's training set and the pseudo-labelled segments of the
+    fold's training scans (:func:`pseudo_clusters`; the teacher: the fold's trees, as in
+    :func:`run_selftrain_lodo`)."""
+    log = log or (lambda m: None)
+    extra = thesis_shape_rows(thesis if "thesis" in sources else None)
+    spec = {"r": r.as_dict(), "s": sorted(sources), "g": fr.group_folds, "stage": stage, "v": list(variant),
+            "p": L.SHAPE_PARAMS, "folds": sorted({d.fold for d in real}), "thesis": extra is not None,
+            "sim": hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]}
+    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+
+    def fit(group):
+        t = time.time()
+        held = kept_out(real, group, fr.train_drives, r.seed)
+        X, y, w = shape_training(real, held, extra=extra)
+        teacher = L.train_shape_model(X, y, L.CLASSES, seed=r.seed, sample_weight=w)
+        pseudo = pseudo_clusters(real, held, teacher, *variant)
+        train = training_set(real, sim, held, sources, thesis, r)
+        if pseudo is not None:
+            train = L.ClusterSet.concat([train, pseudo])
+        model, hist = train_fold(train, r)
+        added = "none" if pseudo is None else f"{len(pseudo)} {pseudo.class_counts()}"
+        log(f"selftrain pointnet: fold {'+'.join(group)}: pseudo-labelled {added}; trained on {len(train)} objects "
+            f"{train.class_counts()} ({hist['epochs_run']} epochs) in {time.time() - t:.0f} s")
+        return {d.key: predict(model, d) for d in real if d.fold in group}
+
+    return per_fold_group(real, fr, pred_cache / f"selftrain_pointnet_{key}", fit, r.seed)
 
 
 def choose_tau(real, combos: dict, folds: set[str]):

@@ -1,11 +1,13 @@
-"""What self-training the shape trees on the unlabelled segments adds, held out (delis.experiments.selftrain).
+"""What self-training on the unlabelled segments adds, held out (delis.experiments.selftrain).
 
-    python scripts/eval/self_training.py          # docs/results/self_training.md (~15-25 min, less with eval_real's cache)
+    python scripts/eval/self_training.py          # docs/results/self_training.md (~30 min, less with eval_real's cache)
+    python scripts/eval/self_training.py --no-pointnet   # the trees only (~10 min)
 
 The same folds, PointNet, weights and Misc prior rules as scripts/eval/eval_real.py (and its
-cache): only the trees change. Each row is the default's chain (PointNet weights chosen per fold,
-then the Misc prior chosen per fold) with the trees of that row; the last row chooses the
-variant per fold on the other folds.
+cache). First table: only the trees change. Each row is the default's chain (PointNet weights
+chosen per fold, then the Misc prior chosen per fold) with the trees of that row; the last row
+chooses the variant per fold on the other folds. Second table: the PointNet self-trained too, at
+one variant.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
 from delis.experiments.selection import nested_prior, nested_weights
-from delis.experiments.selftrain import PSEUDO_WEIGHT, VARIANTS, nested_tau, run_selftrain_lodo, variant_name
+from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, nested_tau, run_selftrain_lodo,
+                                         run_selftrain_pointnet_lodo, variant_name)
 from delis.experiments.training import run_lodo, run_shape_lodo
 
 
@@ -32,6 +35,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default=None, help="eval_real's cache")
     ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
     ap.add_argument("--no-results", action="store_true")
+    ap.add_argument("--no-pointnet", dest="pointnet", action="store_false",
+                    help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)")
     a = ap.parse_args(argv)
     import torch
 
@@ -54,6 +59,15 @@ def main(argv=None) -> int:
     chosen_probs, chosen, overall = nested_tau(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
     lines.append(summary_line("variant chosen per fold on the other folds", s))
+    pn_lines = []
+    if a.pointnet:
+        self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
+        for title, pn, shape in (("labelled only, both (the default)", probs, teacher),
+                                 ("PointNet self-trained, trees labelled only", self_pn, teacher),
+                                 ("both self-trained", self_pn, students[POINTNET_VARIANT])):
+            both = nested_weights(real, pn, shape)[0]
+            pn_lines.append(summary_line(title, headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0),
+                                                                 n_folds)))
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
         "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
@@ -67,12 +81,17 @@ def main(argv=None) -> int:
         f"The variants but the last were fixed before any figure was seen; the last ({variant_name(VARIANTS[-1])}: "
         "no Misc pseudo-labels) was added after them, when nine in ten of their pseudo-labels were Misc and fewer "
         "pedestrians and cyclists were named, so its own row is not a clean held-out figure: the per-fold "
-        "choice's row is."])
+        "choice's row is."]
+        + (["", f"### The PointNet self-trained ({variant_name(POINTNET_VARIANT)}, fixed before this table was seen)",
+            "", "Each fold's PointNet trained as eval_real.py's, on its training set and the pseudo-labelled "
+            "segments of its training scans (the teacher: the fold's trees), each a training object like a labelled "
+            "one; the default chain after it.", "", SUMMARY_HEAD.format(what="models"), *pn_lines]
+           if pn_lines else []))
     print(body)
     if not a.no_results:
         command = command_line("scripts/eval/self_training.py", argv)
         data_line = f"{er.data_root(a.data)} ({len(real)} real scans in {n_folds} folds; stage key {data.stage})"
-        md = write_results("self_training", "Self-training the shape trees, held out", body, command, data_line)
+        md = write_results("self_training", "Self-training on the unlabelled segments, held out", body, command, data_line)
         print(f"[self_training] {md}", file=sys.stderr)
     return 0
 
