@@ -434,3 +434,28 @@ def test_self_training_threshold_is_chosen_on_the_other_folds(prepared):
     only = {d.key: (perfect if d is prepared[0] else misc)[d.key] for d in prepared}
     _, chosen, _ = nested_tau(prepared, {None: misc, (0.9, True): only})
     assert chosen[prepared[0].fold] is None and chosen[prepared[1].fold] == (0.9, True)
+
+
+def test_pseudo_clusters_are_the_sure_unlabelled_segments_with_their_points(prepared):
+    from delis.experiments import _lib as L
+    from delis.experiments.prepare import split_points
+    from delis.experiments.selftrain import pseudo_clusters
+
+    class Sure:  # names every segment Car at 0.95, the one of most points Misc at 0.99
+        def predict_proba(self, X):
+            p = np.tile([0.95, 0.02, 0.02, 0.01], (len(X), 1))
+            p[np.argmax(X[:, L.SHAPE_FEATURES.index("log_points")])] = [0.0, 0.0, 0.01, 0.99]
+            return p
+
+    held = {prepared[0].fold}
+    ps = pseudo_clusters(prepared, held, Sure(), 0.9, misc=False)
+    want = [d for d in prepared if d.fold not in held and (d.labels_kind == L.UNLABELLED).sum()]
+    assert want, "the sample scans have segments outside the camera's view"
+    n = sum(int((d.labels_kind == L.UNLABELLED).sum()) - 1 for d in want)
+    assert len(ps) == n and set(ps.labels.tolist()) == {0} and set(ps.kinds) == {"pseudo"}
+    d = want[0]
+    first = np.flatnonzero(d.labels_kind == L.UNLABELLED)
+    pts = split_points(d.cl_points, d.cl_offsets)
+    assert any(np.array_equal(ps.points[0], pts[i]) for i in first[:2])
+    assert ps.context.shape == (n, d.context.shape[1])
+    assert len(pseudo_clusters(prepared, held, Sure(), 0.9, misc=True)) == n + len(want)
