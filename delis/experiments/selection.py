@@ -68,15 +68,32 @@ def weighted(real, probs: dict, shape: dict, near: float, far: float) -> dict:
             for d in real if d.key in probs and d.key in shape}
 
 
-def choose_weights(real, combos: dict, folds: set[str]) -> tuple[float, float]:
-    """The (near, far) of :data:`WEIGHT_GRID` that the rule picks on these folds' scans."""
-    best, best_n = (0.5, 0.5), -1
-    for w in WEIGHT_GRID:
-        rep = evaluate(real, on_folds(real, combos[w], folds), 0.0, ap=False)
+def most_named(real, combos: dict, folds: set[str], fallback=None):
+    """The key of ``combos`` ({key: {scan: probabilities}}) whose probabilities find and name the most
+    objects at Misc prior 0 on these folds' scans with the false alarms within :data:`FA_BUDGET`
+    (the first in ``combos``' order on a tie; ``fallback`` when none stays within it)."""
+    best, best_n = fallback, -1
+    for key, probs in combos.items():
+        rep = evaluate(real, on_folds(real, probs, folds), 0.0, ap=False)
         n = sum(o["named"] for o in rep["objects"])
         if within_budget(rep) and n > best_n:
-            best, best_n = w, n
+            best, best_n = key, n
     return best
+
+
+def nested_choice(real, combos: dict, fallback=None) -> tuple[dict, dict, object]:
+    """(probabilities with each fold's own choice, {fold: choice}, the choice on every fold): each
+    fold's key of ``combos`` is chosen by :func:`most_named` on the other folds' scans only."""
+    first = next(iter(combos.values()))
+    folds = sorted({d.fold for d in real if d.key in first})
+    chosen = {f: most_named(real, combos, set(folds) - {f}, fallback) for f in folds}
+    out = {d.key: combos[chosen[d.fold]][d.key] for d in real if d.key in first}
+    return out, chosen, most_named(real, combos, set(folds), fallback)
+
+
+def choose_weights(real, combos: dict, folds: set[str]) -> tuple[float, float]:
+    """The (near, far) of :data:`WEIGHT_GRID` that the rule picks on these folds' scans."""
+    return most_named(real, {w: combos[w] for w in WEIGHT_GRID}, folds, (0.5, 0.5))
 
 
 def nested_weights(real, probs: dict, shape: dict):

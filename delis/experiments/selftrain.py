@@ -11,8 +11,8 @@ with no class. For each held-out fold group, :func:`run_selftrain_lodo`:
    and predicts the held-out fold with them (the student).
 
 One run gives the student's out-of-fold predictions for every variant of :data:`VARIANTS`; the
-variant of a held-out fold is then chosen on the other folds only (:func:`nested_tau`, the rule
-of :func:`.selection.choose_weights`), "no self-training" among the choices.
+variant of a held-out fold is then chosen on the other folds only (:func:`.selection.nested_choice`,
+the rule of the PointNet's weights), "no self-training" among the choices.
 """
 
 from __future__ import annotations
@@ -25,11 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from . import _lib as L
-from .folds import kept_out, on_folds, per_fold_group
-from .metrics import evaluate
+from .folds import kept_out, per_fold_group
 from .prepare import split_points
-from .selection import within_budget
-from .training import predict, scan_shape_features, shape_training, thesis_shape_rows, train_fold, training_set
+from .training import (predict, scan_shape_features, scenes_digest, shape_training, thesis_shape_rows, train_fold,
+                       training_set)
 
 #: The variants tried: (the teacher's class probability a pseudo-label needs, whether segments
 #: named Misc are pseudo-labelled too), and the weight of a pseudo-labelled row against a labelled
@@ -138,7 +137,7 @@ def run_selftrain_pointnet_lodo(real, sim, thesis, sources: set[str], r, fr, sta
     extra = thesis_shape_rows(thesis if "thesis" in sources else None)
     spec = {"r": r.as_dict(), "s": sorted(sources), "g": fr.group_folds, "stage": stage, "v": list(variant),
             "p": L.SHAPE_PARAMS, "folds": sorted({d.fold for d in real}), "thesis": extra is not None,
-            "sim": hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]}
+            "sim": scenes_digest(sim)}
     key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
 
     def fit(group):
@@ -157,27 +156,3 @@ def run_selftrain_pointnet_lodo(real, sim, thesis, sources: set[str], r, fr, sta
         return {d.key: predict(model, d) for d in real if d.fold in group}
 
     return per_fold_group(real, fr, pred_cache / f"selftrain_pointnet_{key}", fit, r.seed)
-
-
-def choose_tau(real, combos: dict, folds: set[str]):
-    """The choice (None: no self-training, or a variant) with the most objects found and named at Misc
-    prior 0 and the false alarms within :data:`.selection.FA_BUDGET` on these folds' scans (the
-    first in the order of ``combos`` on a tie; None comes first)."""
-    best, best_n = None, -1
-    for tau, probs in combos.items():
-        rep = evaluate(real, on_folds(real, probs, folds), 0.0, ap=False)
-        n = sum(o["named"] for o in rep["objects"])
-        if within_budget(rep) and n > best_n:
-            best, best_n = tau, n
-    return best
-
-
-def nested_tau(real, combos: dict) -> tuple[dict, dict, object]:
-    """(probabilities with each fold's own choice, {fold: choice}, the choice on every fold):
-    ``combos`` {None or a variant: {scan: probabilities}}, each fold's choice made by :func:`choose_tau`
-    on the other folds' scans only."""
-    first = next(iter(combos.values()))
-    folds = sorted({d.fold for d in real if d.key in first})
-    chosen = {f: choose_tau(real, combos, set(folds) - {f}) for f in folds}
-    out = {d.key: combos[chosen[d.fold]][d.key] for d in real if d.key in first}
-    return out, chosen, choose_tau(real, combos, set(folds))

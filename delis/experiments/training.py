@@ -98,14 +98,18 @@ def predict(model, d: Prepared) -> np.ndarray:
     return torch.softmax(logits, 1).numpy()
 
 
+def scenes_digest(sim) -> str:
+    """A short digest of the prepared simulated scenes' segments (their bytes), for cache keys."""
+    return hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]
+
+
 def run_lodo(real, sim, thesis, sources: set[str], r: TrainRecipe, fr: FoldRecipe, stage: str, pred_cache: Path,
              tag: str, log=None) -> dict[str, np.ndarray]:
     """{source/frame: probs} for every real scan, each from the PointNet of its own fold."""
     log = log or (lambda m: None)
     rec = r.as_dict() | ({"train_drives": fr.train_drives} if fr.train_drives else {})
     # the simulated scenes trained on are part of the key: their segments' bytes
-    scenes = (hashlib.sha1(b"".join(np.ascontiguousarray(d.raw_points).tobytes() for d in sim)).hexdigest()[:10]
-              if "sim" in sources and sim else "")
+    scenes = scenes_digest(sim) if "sim" in sources and sim else ""
     # and so are the folds there are to train on (the locked drive is one of them, or not)
     key = hashlib.sha1(json.dumps({"r": rec, "s": sorted(sources), "g": fr.group_folds, "stage": stage,
                                    "folds": sorted({d.fold for d in real})}

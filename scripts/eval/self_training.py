@@ -19,8 +19,8 @@ from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
-from delis.experiments.selection import nested_prior, nested_weights
-from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, nested_tau, run_selftrain_lodo,
+from delis.experiments.selection import nested_choice, nested_prior, nested_weights
+from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, run_selftrain_lodo,
                                          run_selftrain_pointnet_lodo, variant_name)
 from delis.experiments.training import run_lodo, run_shape_lodo
 
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
         finals[choice] = nested_prior(real, both)[0]
         s = headline_summary(evaluate(real, finals[choice], 0.0), n_folds)
         lines.append(summary_line("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
-    chosen_probs, chosen, overall = nested_tau(real, finals)
+    chosen_probs, chosen, overall = nested_choice(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
     lines.append(summary_line("variant chosen per fold on the other folds", s))
     pn_lines = []

@@ -423,16 +423,16 @@ def test_self_training_takes_only_sure_unlabelled_segments_of_the_training_folds
 
 
 def test_self_training_threshold_is_chosen_on_the_other_folds(prepared):
-    from delis.experiments.selftrain import nested_tau
+    from delis.experiments.selection import nested_choice
 
     perfect = {d.key: _perfect(d) for d in prepared}
     misc = {d.key: np.tile([0.0, 0.0, 0.0, 1.0], (len(d.boxes), 1)) for d in prepared}
-    out, chosen, overall = nested_tau(prepared, {None: misc, (0.9, True): perfect})
+    out, chosen, overall = nested_choice(prepared, {None: misc, (0.9, True): perfect})
     assert set(chosen) == {d.fold for d in prepared} and set(chosen.values()) == {(0.9, True)} and overall == (0.9, True)
     assert all(np.array_equal(out[d.key], perfect[d.key]) for d in prepared)
     # a fold's own scans do not vote: with the perfect names on one fold only, that fold keeps none
     only = {d.key: (perfect if d is prepared[0] else misc)[d.key] for d in prepared}
-    _, chosen, _ = nested_tau(prepared, {None: misc, (0.9, True): only})
+    _, chosen, _ = nested_choice(prepared, {None: misc, (0.9, True): only})
     assert chosen[prepared[0].fold] is None and chosen[prepared[1].fold] == (0.9, True)
 
 
