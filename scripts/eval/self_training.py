@@ -16,13 +16,17 @@ import argparse
 import sys
 
 from delis.experiments import eval_real as er
-from delis.experiments.metrics import evaluate, headline_summary
+from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, run_selftrain_lodo,
                                          run_selftrain_pointnet_lodo, variant_name)
 from delis.experiments.training import run_lodo, run_shape_lodo
+
+
+#: the Misc priors of the trade table
+TRADE_PRIORS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def name(choice) -> str:
@@ -59,7 +63,7 @@ def main(argv=None) -> int:
     chosen_probs, chosen, overall = nested_choice(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
     lines.append(summary_line("variant chosen per fold on the other folds", s))
-    pn_lines = []
+    pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
         for title, pn, shape in (("labelled only, both (the default)", probs, teacher),
@@ -68,6 +72,8 @@ def main(argv=None) -> int:
             both = nested_weights(real, pn, shape)[0]
             pn_lines.append(summary_line(title, headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0),
                                                                  n_folds)))
+            if title != "PointNet self-trained, trees labelled only":
+                trade.append((title, [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]))
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
         "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
@@ -85,7 +91,13 @@ def main(argv=None) -> int:
         + (["", f"### The PointNet self-trained ({variant_name(POINTNET_VARIANT)}, fixed before this table was seen)",
             "", "Each fold's PointNet trained as eval_real.py's, on its training set and the pseudo-labelled "
             "segments of its training scans (the teacher: the fold's trees), each a training object like a labelled "
-            "one; the default chain after it.", "", SUMMARY_HEAD.format(what="models"), *pn_lines]
+            "one; the default chain after it.", "", SUMMARY_HEAD.format(what="models"), *pn_lines, "",
+            "The same at fixed Misc priors (the weights still chosen per fold): found and named, false alarms per "
+            "scan in the camera's view. A gain that is only a lower prior shows here as the same curve.", "",
+            "| models | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |",
+            "|---|" + "---:|" * len(TRADE_PRIORS),
+            *(f"| {t} | " + " | ".join(f"{r['named']}, {r['fa_camera_per_scan']:.2f}" for r in rows) + " |"
+              for t, rows in trade)]
            if pn_lines else []))
     print(body)
     if not a.no_results:
