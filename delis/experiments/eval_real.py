@@ -26,7 +26,7 @@ from .metrics import evaluate, headline_summary, summary_row
 from .prepare import load_prepared, prepare_sim, simulator_key, stage_key
 from .recipe import EvalRecipe
 from .records import OOFRecords
-from .report import pct, tables
+from .report import command_line, pct, tables, write_results
 from .selection import FA_BUDGET, NEAR_RANGE, PRIOR_GRID, WEIGHT_GRID, nested_prior, nested_weights, scan_weights
 from .training import run_lodo, run_shape_lodo
 
@@ -80,6 +80,21 @@ def load(recipe: EvalRecipe, root=None, cache: Path | None = None, sim_dir: Path
     return Loaded(real, sim, thesis, key, cache)
 
 
+def training_sources(recipe: EvalRecipe, data: Loaded) -> set[str]:
+    """The recipe's training sources that the data has (the thesis clusters may be missing)."""
+    return set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
+
+
+def write_variant_results(name: str, title: str, body: str, script: str, argv, root, data: Loaded) -> Path:
+    """docs/results/<name>.md of a script that compares variants on this run's folds, headed by its
+    command, the data it read (scans, folds, stage key) and the date."""
+    folds = len({d.fold for d in data.real})
+    line = f"{data_root(root)} ({len(data.real)} real scans in {folds} folds; stage key {data.stage})"
+    md = write_results(name, title, body, command_line(script, argv), line)
+    log(f"tables in {md}")
+    return md
+
+
 def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, out: Path | None = None,
         sim_dir: Path | None = None, emit=print) -> dict:
     """Run the evaluation (or, with ``recipe.ablation``, the ablation): the tables go to ``emit``
@@ -96,9 +111,7 @@ def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, 
 
     t0 = time.time()
     data = load(recipe, root, cache, sim_dir)
-    sources = set(recipe.train.sources)
-    if data.thesis is None:
-        sources.discard("thesis")
+    sources = training_sources(recipe, data)
     out = Path(out) if out else default_out(recipe)
     out.mkdir(parents=True, exist_ok=True)
     headline = None

@@ -23,7 +23,7 @@ from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
-from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
+from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import nested_prior, nested_weights
 from delis.experiments.training import run_lodo, run_shape_lodo
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     seeds = [int(s) for s in a.seeds.split(",")]
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
-    sources = set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
+    sources = er.training_sources(recipe, data)
     real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
     per_seed = {s: run_lodo(real, data.sim, data.thesis, sources, dataclasses.replace(tr, seed=s), fr, data.stage,
                             pred, "main", er.log) for s in seeds}
@@ -92,10 +92,7 @@ def main(argv=None) -> int:
         "to a scan."])
     print(body)
     if not a.no_results:
-        command = command_line("scripts/eval/ensemble.py", argv)
-        data_line = f"{er.data_root(a.data)} ({len(real)} real scans in {n_folds} folds; stage key {data.stage})"
-        md = write_results("ensemble", "Several PointNets averaged, held out", body, command, data_line)
-        print(f"[ensemble] {md}", file=sys.stderr)
+        er.write_variant_results("ensemble", "Several PointNets averaged, held out", body, "scripts/eval/ensemble.py", argv, a.data, data)
     return 0
 
 

@@ -18,7 +18,7 @@ import sys
 from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.recipe import EvalRecipe
-from delis.experiments.report import SUMMARY_HEAD, command_line, summary_line, write_results
+from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, run_selftrain_lodo,
                                          run_selftrain_pointnet_lodo, variant_name)
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
-    sources = set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
+    sources = er.training_sources(recipe, data)
     thesis = data.thesis if "thesis" in sources else None
     real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
     probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
@@ -101,10 +101,7 @@ def main(argv=None) -> int:
            if pn_lines else []))
     print(body)
     if not a.no_results:
-        command = command_line("scripts/eval/self_training.py", argv)
-        data_line = f"{er.data_root(a.data)} ({len(real)} real scans in {n_folds} folds; stage key {data.stage})"
-        md = write_results("self_training", "Self-training on the unlabelled segments, held out", body, command, data_line)
-        print(f"[self_training] {md}", file=sys.stderr)
+        er.write_variant_results("self_training", "Self-training on the unlabelled segments, held out", body, "scripts/eval/self_training.py", argv, a.data, data)
     return 0
 
 
