@@ -53,6 +53,8 @@ _WHERE = {
     "gt_frame_boxes": "delis.evaluate.boxes", "ap_summary": "delis.evaluate.boxes", "pair_figures": "delis.evaluate.boxes",
     "box_table": "delis.evaluate.boxes", "format_box_table": "delis.evaluate.boxes",
     "format_miss_table": "delis.evaluate.boxes", "miss_stages": "delis.evaluate.boxes", "miss_table": "delis.evaluate.boxes",
+    # tracking
+    "Tracker": "delis.track.tracker", "oxts_poses": "delis.track.ego", "world_xy": "delis.track.ego",
     # simulation
     "simulate": "delis.simulate.writer",
 }

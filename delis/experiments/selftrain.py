@@ -156,3 +156,89 @@ def run_selftrain_pointnet_lodo(real, sim, thesis, sources: set[str], r, fr, sta
         return {d.key: predict(model, d) for d in real if d.fold in group}
 
     return per_fold_group(real, fr, pred_cache / f"selftrain_pointnet_{key}", fit, r.seed)
+
+
+#: Track pseudo-labels, fixed before their figure was seen: a track of at least TRACK_MIN_VIEWS
+#: scans whose views the teacher names one object class (Car, Pedestrian or Cyclist) in at least
+#: TRACK_AGREE of them lends that class to its unlabelled views (the segments outside the camera's
+#: view), each at PSEUDO_WEIGHT. Misc tracks lend nothing (the confidence variants showed Misc
+#: pseudo-labels cost named objects).
+TRACK_MIN_VIEWS = 5
+TRACK_AGREE = 0.8
+
+
+def sequence_scans(real_all) -> dict[str, list]:
+    """{sequence: its prepared scans in time order} of the raw drive and tracking sources."""
+    seqs: dict[str, list] = {}
+    for d in real_all:
+        if d.source == "raw":
+            seqs.setdefault(d.drive, []).append(d)
+        elif d.source == "tracking":
+            seqs.setdefault(f"tracking_{d.dataset.sequence_of(d.index)}", []).append(d)
+    return {k: sorted(v, key=lambda d: d.index) for k, v in seqs.items()}
+
+
+def track_pseudo_rows(seqs: dict[str, list], hold_out: set[str], teacher):
+    """(X, y) shape features and classes of the unlabelled segments that belong to tracks named
+    consistently (:data:`TRACK_MIN_VIEWS`, :data:`TRACK_AGREE`) by the trees ``teacher``, over
+    every sequence outside ``hold_out``; tracked as ``delis track`` does (oxts poses where the
+    drive has them, else the sensor frame)."""
+    objects = [L.CLASSES.index(c) for c in ("Car", "Pedestrian", "Cyclist")]
+    X, y = [], []
+    for scans in seqs.values():
+        if scans[0].fold in hold_out:
+            continue
+        pose = L.oxts_poses(scans[0].dataset)
+        tracker = L.Tracker(len(L.CLASSES))
+        views = []   # per scan: (features, teacher's class, track id, unlabelled)
+        for d in scans:
+            F = scan_shape_features(d)
+            probs = teacher.predict_proba(F) if len(F) else np.zeros((0, len(L.CLASSES)))
+            b = np.asarray(d.boxes, np.float64).reshape(-1, 7)
+            res = tracker.step(L.world_xy(pose(d.index) if pose else None, b[:, :3]), d.n_points, probs, b[:, 3:6],
+                               np.hypot(b[:, 0], b[:, 1]))
+            views.append((F, probs.argmax(1), res["track_ids"], d.labels_kind == L.UNLABELLED))
+        tid = np.concatenate([v[2] for v in views])
+        named = np.concatenate([v[1] for v in views])
+        ids, inv, n = np.unique(tid, return_inverse=True, return_counts=True)
+        cls = np.full(len(ids), -1)
+        for j in np.flatnonzero(n >= TRACK_MIN_VIEWS):
+            votes = np.bincount(named[inv == j], minlength=len(L.CLASSES))
+            c = int(votes.argmax())
+            if c in objects and votes[c] >= TRACK_AGREE * n[j]:
+                cls[j] = c
+        lend = cls[inv]
+        keep = (lend >= 0) & np.concatenate([v[3] for v in views])
+        X.append(np.concatenate([v[0] for v in views])[keep])
+        y.append(lend[keep])
+    if not X:
+        return np.zeros((0, len(L.SHAPE_FEATURES))), np.zeros(0, np.int64)
+    return np.concatenate(X), np.concatenate(y).astype(np.int64)
+
+
+def run_track_selftrain_lodo(real, seqs: dict[str, list], fr, seed: int, stage: str, pred_cache: Path,
+                             thesis=None, log=None, weight: float = PSEUDO_WEIGHT) -> dict[str, np.ndarray]:
+    """{source/frame: the student trees' probabilities} for every real scan: :func:`run_selftrain_lodo`
+    with the pseudo-labels of :func:`track_pseudo_rows` over the consecutive scans ``seqs``
+    (:func:`sequence_scans`) instead of the confident ones."""
+    log = log or (lambda m: None)
+    extra = thesis_shape_rows(thesis)
+    spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
+            "folds": sorted({d.fold for d in real}), "w": weight, "thesis": extra is not None,
+            "track": [TRACK_MIN_VIEWS, TRACK_AGREE], "seqs": {k: len(v) for k, v in sorted(seqs.items())}}
+    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+
+    def fit(group):
+        t = time.time()
+        held = kept_out(real, group, fr.train_drives, seed)
+        X, y, w = shape_training(real, held, extra=extra)
+        teacher = L.train_shape_model(X, y, L.CLASSES, seed=seed, sample_weight=w)
+        U, cls = track_pseudo_rows(seqs, held, teacher)
+        student = L.train_shape_model(np.r_[X, U], np.r_[y, cls], L.CLASSES, seed=seed,
+                                      sample_weight=np.r_[w, np.full(len(cls), weight)])
+        counts = np.bincount(cls, minlength=len(L.CLASSES))
+        log(f"selftrain tracks: fold {'+'.join(group)}: {len(cls)} unlabelled views of consistent tracks "
+            + str({c: int(k) for c, k in zip(L.CLASSES, counts)}) + f" in {time.time() - t:.0f} s")
+        return {d.key: student.predict_proba(scan_shape_features(d)) for d in real if d.fold in group}
+
+    return per_fold_group(real, fr, pred_cache / f"selftrain_tracks_{key}", fit, seed)

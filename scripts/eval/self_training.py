@@ -20,8 +20,12 @@ from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
-from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, VARIANTS, run_selftrain_lodo,
-                                         run_selftrain_pointnet_lodo, variant_name)
+from delis.experiments import _lib as L
+from delis.experiments.data import real_scans
+from delis.experiments.prepare import load_prepared
+from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
+                                         run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
+                                         sequence_scans, variant_name)
 from delis.experiments.training import run_lodo, run_shape_lodo
 
 
@@ -63,6 +67,14 @@ def main(argv=None) -> int:
     chosen_probs, chosen, overall = nested_choice(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
     lines.append(summary_line("variant chosen per fold on the other folds", s))
+    # the pseudo-labels of tracks: every consecutive scan of the sequences, prepared as eval_real's
+    refs = [r for r in real_scans(a.data, 1, fr.by, er.log) if r.source in ("raw", "tracking")]
+    seqs = sequence_scans(load_prepared(refs, data.cache / "real", L.PipelineConfig(), fr.min_points, "sequences",
+                                        er.log))
+    by_tracks = run_track_selftrain_lodo(real, seqs, fr, tr.seed, data.stage, pred, thesis, er.log)
+    both = nested_weights(real, probs, by_tracks)[0]
+    track_line = summary_line("+ the unlabelled views of consistently named tracks",
+                              headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds))
     pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
@@ -87,7 +99,14 @@ def main(argv=None) -> int:
         f"The variants but the last were fixed before any figure was seen; the last ({variant_name(VARIANTS[-1])}: "
         "no Misc pseudo-labels) was added after them, when nine in ten of their pseudo-labels were Misc and fewer "
         "pedestrians and cyclists were named, so its own row is not a clean held-out figure: the per-fold "
-        "choice's row is."]
+        "choice's row is.", "",
+        "### The trees self-trained on tracks (fixed before this row was seen)", "",
+        f"Every consecutive scan of the raw drive and the tracking sequences ({sum(map(len, seqs.values()))} scans "
+        f"in {len(seqs)} sequences), named by each fold's trees and tracked as `delis track` does; a track of at "
+        f"least {TRACK_MIN_VIEWS} scans whose views the trees name one object class in at least "
+        f"{TRACK_AGREE:.0%} of them lends that class to its views outside the camera's view, each weighing "
+        f"{PSEUDO_WEIGHT} (the sequences of the held-out fold are never among them).", "",
+        SUMMARY_HEAD.format(what="trees"), lines[0], track_line]
         + (["", f"### The PointNet self-trained ({variant_name(POINTNET_VARIANT)}, fixed before this table was seen)",
             "", "Each fold's PointNet trained as eval_real.py's, on its training set and the pseudo-labelled "
             "segments of its training scans (the teacher: the fold's trees), each a training object like a labelled "
