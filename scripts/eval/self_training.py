@@ -33,6 +33,13 @@ from delis.experiments.training import run_lodo, run_shape_lodo
 TRADE_PRIORS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
+def trade_row(title: str, rows: list[dict], all_round: bool = False) -> str:
+    """One row of a trade table: found and named and the false alarms per scan at each prior."""
+    cell = lambda r: f"{r['named']}, {r['fa_camera_per_scan']:.2f}" + (  # noqa: E731
+        f" / {r['fa_360_per_scan']:.2f}" if all_round else "")
+    return f"| {title} | " + " | ".join(cell(r) for r in rows) + " |"
+
+
 def name(choice) -> str:
     return "none" if choice is None else variant_name(choice)
 
@@ -64,6 +71,8 @@ def main(argv=None) -> int:
         finals[choice] = nested_prior(real, both)[0]
         s = headline_summary(evaluate(real, finals[choice], 0.0), n_folds)
         lines.append(summary_line("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
+    default_trade = [summary_row(evaluate(real, nested_weights(real, probs, teacher)[0], b, ap=False))
+                     for b in TRADE_PRIORS]
     chosen_probs, chosen, overall = nested_choice(real, finals)
     s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
     lines.append(summary_line("variant chosen per fold on the other folds", s))
@@ -75,6 +84,7 @@ def main(argv=None) -> int:
     both = nested_weights(real, probs, by_tracks)[0]
     track_line = summary_line("+ the unlabelled views of consistently named tracks",
                               headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds))
+    track_trade = [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]
     pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
@@ -106,7 +116,11 @@ def main(argv=None) -> int:
         f"least {TRACK_MIN_VIEWS} scans whose views the trees name one object class in at least "
         f"{TRACK_AGREE:.0%} of them lends that class to its views outside the camera's view, each weighing "
         f"{PSEUDO_WEIGHT} (the sequences of the held-out fold are never among them).", "",
-        SUMMARY_HEAD.format(what="trees"), lines[0], track_line]
+        SUMMARY_HEAD.format(what="trees"), lines[0], track_line, "",
+        "At fixed Misc priors (found and named, false alarms per scan in the camera's view / all round):", "",
+        "| trees | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |", "|---|" + "---:|" * len(TRADE_PRIORS),
+        trade_row("labelled only (the default)", default_trade, True),
+        trade_row("+ the views of tracks", track_trade, True)]
         + (["", f"### The PointNet self-trained ({variant_name(POINTNET_VARIANT)}, fixed before this table was seen)",
             "", "Each fold's PointNet trained as eval_real.py's, on its training set and the pseudo-labelled "
             "segments of its training scans (the teacher: the fold's trees), each a training object like a labelled "
@@ -115,8 +129,7 @@ def main(argv=None) -> int:
             "scan in the camera's view. A gain that is only a lower prior shows here as the same curve.", "",
             "| models | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |",
             "|---|" + "---:|" * len(TRADE_PRIORS),
-            *(f"| {t} | " + " | ".join(f"{r['named']}, {r['fa_camera_per_scan']:.2f}" for r in rows) + " |"
-              for t, rows in trade)]
+            *(trade_row(t, rows) for t, rows in trade)]
            if pn_lines else []))
     print(body)
     if not a.no_results:
