@@ -85,12 +85,13 @@ def training_sources(recipe: EvalRecipe, data: Loaded) -> set[str]:
     return set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
 
 
-def write_variant_results(name: str, title: str, body: str, script: str, argv, root, data: Loaded) -> Path:
-    """docs/results/<name>.md of a script that compares variants on this run's folds, headed by its
-    command, the data it read (scans, folds, stage key) and the date."""
+def write_variant_results(name: str, title: str, body: str, script: str, argv, root, data: Loaded,
+                          folder=None) -> Path:
+    """<folder>/<name>.md (default docs/results/) of a script that compares variants on this run's
+    folds, headed by its command, the data it read (scans, folds, stage key) and the date."""
     folds = len({d.fold for d in data.real})
     line = f"{data_root(root)} ({len(data.real)} real scans in {folds} folds; stage key {data.stage})"
-    md = write_results(name, title, body, command_line(script, argv), line)
+    md = write_results(name, title, body, command_line(script, argv), line, folder=folder)
     log(f"tables in {md}")
     return md
 

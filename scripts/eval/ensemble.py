@@ -92,7 +92,8 @@ def main(argv=None) -> int:
         "to a scan."])
     print(body)
     if not a.no_results:
-        er.write_variant_results("ensemble", "Several PointNets averaged, held out", body, "scripts/eval/ensemble.py", argv, a.data, data)
+        er.write_variant_results("ensemble", "Several PointNets averaged, held out", body,
+                                 "scripts/eval/ensemble.py", argv, a.data, data, a.results)
     return 0
 
 

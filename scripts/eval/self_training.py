@@ -6,8 +6,8 @@
 The same folds, PointNet, weights and Misc prior rules as scripts/eval/eval_real.py (and its
 cache). First table: only the trees change. Each row is the default's chain (PointNet weights
 chosen per fold, then the Misc prior chosen per fold) with the trees of that row; the last row
-chooses the variant per fold on the other folds. Second table: the PointNet self-trained too, at
-one variant.
+chooses the variant per fold on the other folds. Second: the trees taught by tracks over every
+consecutive scan of the sequences. Third: the PointNet self-trained too, at one variant.
 """
 
 from __future__ import annotations
@@ -15,14 +15,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
+from delis.experiments.data import real_scans
 from delis.experiments.metrics import evaluate, headline_summary, summary_row
+from delis.experiments.prepare import load_prepared
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
-from delis.experiments import _lib as L
-from delis.experiments.data import real_scans
-from delis.experiments.prepare import load_prepared
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
@@ -133,7 +133,8 @@ def main(argv=None) -> int:
            if pn_lines else []))
     print(body)
     if not a.no_results:
-        er.write_variant_results("self_training", "Self-training on the unlabelled segments, held out", body, "scripts/eval/self_training.py", argv, a.data, data)
+        er.write_variant_results("self_training", "Self-training on the unlabelled segments, held out", body,
+                                 "scripts/eval/self_training.py", argv, a.data, data, a.results)
     return 0
 
 
