@@ -63,22 +63,32 @@ def pseudo_labels(probs: np.ndarray, tau: float, misc: bool = True) -> tuple[np.
     return np.flatnonzero(keep), cls[keep]
 
 
+def _trees_key(real, fr, seed: int, stage: str, extra, weight: float, **more) -> str:
+    """The cache key of a fold-by-fold run of student trees."""
+    spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
+            "folds": sorted({d.fold for d in real}), "w": weight, "thesis": extra is not None} | more
+    return hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def _teacher(real, group, fr, seed: int, extra):
+    """(held-out folds, X, y, w, trees) of a fold group: the labelled rows and the trees they train
+    (the teacher, as :func:`.training.run_shape_lodo`'s)."""
+    held = kept_out(real, group, fr.train_drives, seed)
+    X, y, w = shape_training(real, held, extra=extra)
+    return held, X, y, w, L.train_shape_model(X, y, L.CLASSES, seed=seed, sample_weight=w)
+
+
 def run_selftrain_lodo(real, fr, seed: int, stage: str, pred_cache: Path, thesis=None, log=None,
                        variants=VARIANTS, weight: float = PSEUDO_WEIGHT) -> dict[tuple, dict[str, np.ndarray]]:
     """{variant: {source/frame: the student's probabilities}} for every real scan (steps 1-3 above),
     each from trees that never saw its fold; the teacher is :func:`.training.run_shape_lodo`'s."""
     log = log or (lambda m: None)
     extra = thesis_shape_rows(thesis)
-    spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
-            "folds": sorted({d.fold for d in real}), "variants": [list(v) for v in variants], "w": weight,
-            "thesis": extra is not None}
-    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+    key = _trees_key(real, fr, seed, stage, extra, weight, variants=[list(v) for v in variants])
 
     def fit(group):
         t = time.time()
-        held = kept_out(real, group, fr.train_drives, seed)
-        X, y, w = shape_training(real, held, extra=extra)
-        teacher = L.train_shape_model(X, y, L.CLASSES, seed=seed, sample_weight=w)
+        held, X, y, w, teacher = _teacher(real, group, fr, seed, extra)
         U = unlabelled_rows(real, held)
         pu = teacher.predict_proba(U)
         out = {}
@@ -142,9 +152,7 @@ def run_selftrain_pointnet_lodo(real, sim, thesis, sources: set[str], r, fr, sta
 
     def fit(group):
         t = time.time()
-        held = kept_out(real, group, fr.train_drives, r.seed)
-        X, y, w = shape_training(real, held, extra=extra)
-        teacher = L.train_shape_model(X, y, L.CLASSES, seed=r.seed, sample_weight=w)
+        held, _, _, _, teacher = _teacher(real, group, fr, r.seed, extra)
         pseudo = pseudo_clusters(real, held, teacher, *variant)
         train = training_set(real, sim, held, sources, thesis, r)
         if pseudo is not None:
@@ -223,16 +231,12 @@ def run_track_selftrain_lodo(real, seqs: dict[str, list], fr, seed: int, stage: 
     (:func:`sequence_scans`) instead of the confident ones."""
     log = log or (lambda m: None)
     extra = thesis_shape_rows(thesis)
-    spec = {"p": L.SHAPE_PARAMS, "f": L.SHAPE_FEATURES, "g": fr.group_folds, "seed": seed, "stage": stage,
-            "folds": sorted({d.fold for d in real}), "w": weight, "thesis": extra is not None,
-            "track": [TRACK_MIN_VIEWS, TRACK_AGREE], "seqs": {k: len(v) for k, v in sorted(seqs.items())}}
-    key = hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
+    key = _trees_key(real, fr, seed, stage, extra, weight, track=[TRACK_MIN_VIEWS, TRACK_AGREE],
+                     seqs={k: len(v) for k, v in sorted(seqs.items())})
 
     def fit(group):
         t = time.time()
-        held = kept_out(real, group, fr.train_drives, seed)
-        X, y, w = shape_training(real, held, extra=extra)
-        teacher = L.train_shape_model(X, y, L.CLASSES, seed=seed, sample_weight=w)
+        held, X, y, w, teacher = _teacher(real, group, fr, seed, extra)
         U, cls = track_pseudo_rows(seqs, held, teacher)
         student = L.train_shape_model(np.r_[X, U], np.r_[y, cls], L.CLASSES, seed=seed,
                                       sample_weight=np.r_[w, np.full(len(cls), weight)])
