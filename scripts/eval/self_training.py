@@ -65,37 +65,42 @@ def main(argv=None) -> int:
     teacher = run_shape_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
     students = run_selftrain_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
     n_folds = len({d.fold for d in real})
-    finals, lines = {}, []
-    for choice, shape in [(None, teacher)] + list(students.items()):
-        both = nested_weights(real, probs, shape)[0]
-        finals[choice] = nested_prior(real, both)[0]
-        s = headline_summary(evaluate(real, finals[choice], 0.0), n_folds)
-        lines.append(summary_line("labelled only (the default)" if choice is None else f"+ pseudo-labels at {variant_name(choice)}", s))
-    default_trade = [summary_row(evaluate(real, nested_weights(real, probs, teacher)[0], b, ap=False))
-                     for b in TRADE_PRIORS]
+
+    def chain(pn, shape):
+        """(weights chosen per fold, then the prior chosen per fold) of the default chain."""
+        both = nested_weights(real, pn, shape)[0]
+        return both, nested_prior(real, both)[0]
+
+    def trade_of(both):
+        return [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]
+
+    summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
+    finals = {}
+    default_both, finals[None] = chain(probs, teacher)
+    lines = [summary_line("labelled only (the default)", summary(finals[None]))]
+    for choice, shape in students.items():
+        finals[choice] = chain(probs, shape)[1]
+        lines.append(summary_line(f"+ pseudo-labels at {variant_name(choice)}", summary(finals[choice])))
+    default_trade = trade_of(default_both)
     chosen_probs, chosen, overall = nested_choice(real, finals)
-    s = headline_summary(evaluate(real, chosen_probs, 0.0), n_folds)
-    lines.append(summary_line("variant chosen per fold on the other folds", s))
+    lines.append(summary_line("variant chosen per fold on the other folds", summary(chosen_probs)))
     # the pseudo-labels of tracks: every consecutive scan of the sequences, prepared as eval_real's
     refs = [r for r in real_scans(a.data, 1, fr.by, er.log) if r.source in ("raw", "tracking")]
     seqs = sequence_scans(load_prepared(refs, data.cache / "real", L.PipelineConfig(), fr.min_points, "sequences",
                                         er.log))
     by_tracks = run_track_selftrain_lodo(real, seqs, fr, tr.seed, data.stage, pred, thesis, er.log)
-    both = nested_weights(real, probs, by_tracks)[0]
-    track_line = summary_line("+ the unlabelled views of consistently named tracks",
-                              headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds))
-    track_trade = [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]
+    both, final = chain(probs, by_tracks)
+    track_line = summary_line("+ the unlabelled views of consistently named tracks", summary(final))
+    track_trade = trade_of(both)
     pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
-        for title, pn, shape in (("labelled only, both (the default)", probs, teacher),
-                                 ("PointNet self-trained, trees labelled only", self_pn, teacher),
-                                 ("both self-trained", self_pn, students[POINTNET_VARIANT])):
-            both = nested_weights(real, pn, shape)[0]
-            pn_lines.append(summary_line(title, headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0),
-                                                                 n_folds)))
-            if title != "PointNet self-trained, trees labelled only":
-                trade.append((title, [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]))
+        only_pn = chain(self_pn, teacher)[1]
+        both, final = chain(self_pn, students[POINTNET_VARIANT])
+        pn_lines = [summary_line("labelled only, both (the default)", summary(finals[None])),
+                    summary_line("PointNet self-trained, trees labelled only", summary(only_pn)),
+                    summary_line("both self-trained", summary(final))]
+        trade = [("labelled only, both (the default)", default_trade), ("both self-trained", trade_of(both))]
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
         "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
