@@ -186,28 +186,42 @@ def sequence_scans(real_all) -> dict[str, list]:
     return {k: sorted(v, key=lambda d: d.index) for k, v in seqs.items()}
 
 
-def track_pseudo_rows(seqs: dict[str, list], hold_out: set[str], teacher):
+def sequence_views(seqs: dict[str, list]) -> list[tuple]:
+    """What tracking a sequence's segments needs, made once for every fold: per sequence of
+    ``seqs`` (:func:`sequence_scans`), (its fold, its scans' shape features (n, F) stacked, the
+    offsets of each scan's rows, and per scan the tracker's inputs: centres (K, 2) in the tracking
+    frame (oxts poses where the drive has them, else the sensor frame), point counts, box sizes and
+    ranges), and whether each row is unlabelled (n,)."""
+    out = []
+    for scans in seqs.values():
+        pose = L.oxts_poses(scans[0].dataset)
+        F, steps, unl = [], [], []
+        for d in scans:
+            b = np.asarray(d.boxes, np.float64).reshape(-1, 7)
+            F.append(scan_shape_features(d))
+            steps.append((L.world_xy(pose(d.index) if pose else None, b[:, :3]), d.n_points, b[:, 3:6],
+                          np.hypot(b[:, 0], b[:, 1])))
+            unl.append(d.labels_kind == L.UNLABELLED)
+        off = np.cumsum([0] + [len(f) for f in F])
+        out.append((scans[0].fold, np.concatenate(F), off, steps, np.concatenate(unl)))
+    return out
+
+
+def track_pseudo_rows(views: list[tuple], hold_out: set[str], teacher):
     """(X, y) shape features and classes of the unlabelled segments that belong to tracks named
     consistently (:data:`TRACK_MIN_VIEWS`, :data:`TRACK_AGREE`) by the trees ``teacher``, over
-    every sequence outside ``hold_out``; tracked as ``delis track`` does (oxts poses where the
-    drive has them, else the sensor frame)."""
+    every sequence of ``views`` (:func:`sequence_views`) outside ``hold_out``, tracked as
+    ``delis track`` does."""
     objects = [L.CLASSES.index(c) for c in ("Car", "Pedestrian", "Cyclist")]
     X, y = [], []
-    for scans in seqs.values():
-        if scans[0].fold in hold_out:
+    for fold, F, off, steps, unlabelled in views:
+        if fold in hold_out:
             continue
-        pose = L.oxts_poses(scans[0].dataset)
+        probs = teacher.predict_proba(F) if len(F) else np.zeros((0, len(L.CLASSES)))
         tracker = L.Tracker(len(L.CLASSES))
-        views = []   # per scan: (features, teacher's class, track id, unlabelled)
-        for d in scans:
-            F = scan_shape_features(d)
-            probs = teacher.predict_proba(F) if len(F) else np.zeros((0, len(L.CLASSES)))
-            b = np.asarray(d.boxes, np.float64).reshape(-1, 7)
-            res = tracker.step(L.world_xy(pose(d.index) if pose else None, b[:, :3]), d.n_points, probs, b[:, 3:6],
-                               np.hypot(b[:, 0], b[:, 1]))
-            views.append((F, probs.argmax(1), res["track_ids"], d.labels_kind == L.UNLABELLED))
-        tid = np.concatenate([v[2] for v in views])
-        named = np.concatenate([v[1] for v in views])
+        tid = np.concatenate([tracker.step(c, n, probs[a:b], size, rng)["track_ids"]
+                              for (c, n, size, rng), a, b in zip(steps, off[:-1], off[1:])])
+        named = probs.argmax(1)
         ids, inv, n = np.unique(tid, return_inverse=True, return_counts=True)
         cls = np.full(len(ids), -1)
         for j in np.flatnonzero(n >= TRACK_MIN_VIEWS):
@@ -216,8 +230,8 @@ def track_pseudo_rows(seqs: dict[str, list], hold_out: set[str], teacher):
             if c in objects and votes[c] >= TRACK_AGREE * n[j]:
                 cls[j] = c
         lend = cls[inv]
-        keep = (lend >= 0) & np.concatenate([v[3] for v in views])
-        X.append(np.concatenate([v[0] for v in views])[keep])
+        keep = (lend >= 0) & unlabelled
+        X.append(F[keep])
         y.append(lend[keep])
     if not X:
         return np.zeros((0, len(L.SHAPE_FEATURES))), np.zeros(0, np.int64)
@@ -233,11 +247,15 @@ def run_track_selftrain_lodo(real, seqs: dict[str, list], fr, seed: int, stage: 
     extra = thesis_shape_rows(thesis)
     key = _trees_key(real, fr, seed, stage, extra, weight, track=[TRACK_MIN_VIEWS, TRACK_AGREE],
                      seqs={k: len(v) for k, v in sorted(seqs.items())})
+    views: list[tuple] = []   # made on the first fold that is not cached
+
 
     def fit(group):
         t = time.time()
         held, X, y, w, teacher = _teacher(real, group, fr, seed, extra)
-        U, cls = track_pseudo_rows(seqs, held, teacher)
+        if not views:
+            views.extend(sequence_views(seqs))
+        U, cls = track_pseudo_rows(views, held, teacher)
         student = L.train_shape_model(np.r_[X, U], np.r_[y, cls], L.CLASSES, seed=seed,
                                       sample_weight=np.r_[w, np.full(len(cls), weight)])
         counts = np.bincount(cls, minlength=len(L.CLASSES))
