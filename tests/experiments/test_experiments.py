@@ -459,3 +459,32 @@ def test_pseudo_clusters_are_the_sure_unlabelled_segments_with_their_points(prep
     assert any(np.array_equal(ps.points[0], pts[i]) for i in first[:2])
     assert ps.context.shape == (n, d.context.shape[1])
     assert len(pseudo_clusters(prepared, held, Sure(), 0.9, misc=True)) == n + len(want)
+
+
+@pytest.mark.realdata
+def test_held_out_tracking_finds_every_sequence_and_scores_a_track_run(tmp_path):
+    from delis.classify.checkpoint import BUNDLED_MODEL
+    from delis.experiments.heldout_tracking import FoldModels, evaluate, sequence_inputs, track
+
+    root = need(D.data_root() / "tracking" / "training").parent.parent
+    scans = D.real_scans(root, raw_step=5)
+    inputs = sequence_inputs(scans, root)
+    seqs = [s for v in inputs.values() for s in v]
+    assert len(seqs) == len(set(seqs))
+    for s in scans:   # every sequence scan's fold lists its sequence, and no other fold has a sequence
+        if s.source == "tracking":
+            assert f"{D.Layout(root).tracking}#{s.dataset.sequence_of(s.index)}" in inputs[s.fold]
+        elif s.source == "raw":
+            assert str(D.Layout(root).raw) in inputs[s.fold]
+    assert set(inputs) == {s.fold for s in scans if s.source in ("raw", "tracking")}
+    # the shortest sequence, tracked by the command with a checkpoint and scored as delis eval does
+    short = min((s for s in seqs if "#" in s), key=lambda s: sum(1 for _ in (root / "tracking" / "training" / "velodyne"
+                                                                           / s.rsplit("#", 1)[1]).glob("*.bin")))
+    m = FoldModels("any", BUNDLED_MODEL, (0.5, 0.5), 1.0, 0.0, 0.0)
+    track(m, short, tmp_path / "out")
+    (rep,) = evaluate(short, tmp_path / "out")["sequences"].values()
+    fn = rep["found_named"]
+    assert fn["scans"] == len(list((tmp_path / "out").glob("*.npz"))) and fn["objects"] > 0
+    assert 0 <= fn["single"] <= fn["found"] <= fn["objects"] and rep["mot"]["centre_2m"]
+    with pytest.raises(Exception, match="delis track failed"):
+        track(m, str(tmp_path / "no_such_input"), tmp_path / "bad")

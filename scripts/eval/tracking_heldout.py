@@ -1,0 +1,151 @@
+"""`delis track` held out on every labelled sequence (delis.experiments.heldout_tracking).
+
+    python scripts/eval/tracking_heldout.py     # docs/results/tracking_heldout.md (~5 min with eval_real's cache)
+
+For each fold of scripts/eval/eval_real.py that holds a sequence (raw drive 0001, tracking 0000 and
+0006), that fold's PointNet and trees are trained again as eval_real trains them (checked against
+its cached predictions), with the PointNet weight and Misc prior its rules chose for the fold on the
+other folds, and `delis track` runs on every scan of the sequence with them, online and --offline
+(and with --odometry kiss-icp where the sequence has no oxts and kiss-icp is installed). The figures
+are `delis eval`'s: found and named per view with the three namings, false alarms per scan, and
+TrackEval's HOTA, MOTA and IDF1 per class.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from delis.experiments import eval_real as er
+from delis.experiments.heldout_tracking import evaluate, fold_models, sequence_inputs, track
+from delis.experiments.recipe import EvalRecipe
+from delis.experiments.selection import nested_prior, nested_weights
+from delis.experiments.training import run_lodo, run_shape_lodo
+
+NAMINGS = ("single", "online", "offline")
+MATCHING = {"centre_2m": "centre 2 m", "bev_iou": "BEV IoU 0.5"}
+
+
+def pct(a: int, n: int) -> str:
+    return f"{100.0 * a / n:.1f}" if n else "-"
+
+
+def label(source: str, odometry: str) -> str:
+    """A sequence's name in the tables: raw 0001, tracking 0000, ... and its ego motion."""
+    name = f"tracking {source.rsplit('#', 1)[1]}" if "#" in source else "raw " + Path(source).name.split("_")[-2]
+    return f"{name} ({odometry})"
+
+
+def naming_rows(rows) -> list[str]:
+    out = ["| sequence (ego motion) | fold's weights, prior | scans | views | found | named: single scan | online track "
+           "| offline track | false alarms / scan: single | online | offline |", "|---|---|" + "---:|" * 9]
+    for name, m, rep in rows:
+        fn = rep["found_named"]
+        s = max(fn["scans"], 1)
+        fa = fn["false_alarms"]
+        out.append(f"| {name} | {m.weights[0]:g} / {m.weights[1]:g}, {m.prior:g} | {fn['scans']} | {fn['objects']} | "
+                   f"{pct(fn['found'], fn['objects'])} | " + " | ".join(pct(fn[n], fn["objects"]) for n in NAMINGS)
+                   + " | " + " | ".join(f"{fa[n] / s:.2f}" for n in NAMINGS) + " |")
+    return out
+
+
+def class_rows(rows) -> list[str]:
+    out = ["| sequence | class | views | found | single | online | offline |", "|---|---|" + "---:|" * 5]
+    for name, _, rep in rows:
+        for c, d in rep["found_named"]["per_class"].items():
+            out.append(f"| {name} | {c} | {d['objects']} | {pct(d['found'], d['objects'])} | "
+                       + " | ".join(pct(d[n], d["objects"]) for n in NAMINGS) + " |")
+    return out
+
+
+def mot_rows(rows) -> list[str]:
+    out = ["| sequence | naming | class | matching | HOTA | DetA | AssA | MOTA | IDF1 | ID sw. | per track | GT tracks "
+           "| TP | FN | FP |", "|---|---|---|---|" + "---:|" * 11]
+    for name, naming, rep in rows:
+        for kind, title in MATCHING.items():
+            for c, m in rep["mot"].get(kind, {}).items():
+                if m is None:
+                    continue
+                pt = "-" if m["IDSW_per_track"] is None else f"{m['IDSW_per_track']:.2f}"
+                out.append(f"| {name} | {naming} | {c} | {title} | {m['HOTA']:.1f} | {m['DetA']:.1f} | {m['AssA']:.1f} | "
+                           f"{m['MOTA']:.1f} | {m['IDF1']:.1f} | {m['IDSW']} | {pt} | {m['gt_tracks']} | {m['TP']} | "
+                           f"{m['FN']} | {m['FP']} |")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
+    ap.add_argument("--cache", default=None, help="eval_real's cache")
+    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
+    ap.add_argument("--no-results", action="store_true")
+    ap.add_argument("--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows")
+    a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    recipe = EvalRecipe()
+    data = er.load(recipe, a.data, a.cache)
+    sources = er.training_sources(recipe, data)
+    thesis = data.thesis if "thesis" in sources else None
+    real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
+    probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
+    shape = run_shape_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
+    both, weights, _, _ = nested_weights(real, probs, shape)
+    _, priors, _ = nested_prior(real, both)
+    kiss = a.kiss and importlib.util.find_spec("kiss_icp") is not None
+    naming, mot, checks, seconds = [], [], [], []
+    work = Path(tempfile.mkdtemp(prefix="delis_track_heldout_"))
+    try:
+        for fold, inputs in sequence_inputs(real, a.data).items():
+            m = fold_models(data, recipe, sources, fold, weights[fold], priors[fold], probs, shape,
+                            data.cache / "tracking_models", er.log)
+            checks.append(f"| {fold} | {m.pointnet_diff:.2g} | {m.trees_diff:.2g} |")
+            for src in inputs:
+                runs = [("auto", False), ("auto", True)]
+                if kiss and "#" in src:
+                    runs.append(("kiss-icp", False))
+                for odo, offline in runs:
+                    out = work / f"{len(seconds)}"
+                    s = track(m, src, out, offline, odo)
+                    rep = evaluate(src, out)["sequences"]
+                    (seq_rep,) = rep.values()
+                    motion = "oxts" if odo == "auto" and "#" not in src else ("sensor frame" if odo == "auto" else odo)
+                    name = label(src, motion)
+                    seconds.append(f"{name}{', offline' if offline else ''}: {s:.0f} s")
+                    er.log(seconds[-1])
+                    if not offline:
+                        naming.append((name, m, seq_rep))
+                    mot.append((name, "offline" if offline else "online", seq_rep))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    body = "\n".join([
+        "Every scan of each labelled sequence, tracked by `delis track` with the models of its own fold of "
+        "`scripts/eval/eval_real.py` (trained on the other folds, as that script trains them) and the PointNet "
+        "weight and Misc prior that its rules chose for the fold on the other folds; scored as `delis eval` scores "
+        "a tracking run. Objects of >= 20 points within 40 m in the camera's view; found: the best cluster's "
+        "point IoU >= 0.5; named: that cluster has the object's class (single scan, the track online, the track "
+        "offline: one online run gives all three). False alarms: background clusters in the camera's view within "
+        "40 m named Car, Pedestrian or Cyclist. Nothing in the tracker or the naming rule was chosen on these "
+        "figures (docs/results/tracking.md says how its settings were set).", "",
+        *naming_rows(naming), "", "By class:", "", *class_rows(naming), "",
+        "Multi-object tracking (TrackEval), confirmed named tracks against the labelled tracks; Van (for Car), "
+        "DontCare boxes and objects under 20 points or beyond 40 m are ignored regions; ID switches per track = "
+        "ID switches / ground-truth tracks:", "", *mot_rows(mot), "",
+        "The fold's models reproduce eval_real's held-out predictions of the fold's every-5th scans (largest "
+        "difference in a class probability):", "", "| fold | PointNet | trees |", "|---|---:|---:|", *checks, "",
+        "Time of each `delis track` run (the whole command, start-up and writing included, on the shared "
+        "machine; not a benchmark): " + "; ".join(seconds) + "."])
+    print(body)
+    if not a.no_results:
+        er.write_variant_results("tracking_heldout", "Tracking, held out: `delis track` with each sequence's fold "
+                                 "models", body, "scripts/eval/tracking_heldout.py", argv, a.data, data, a.results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
