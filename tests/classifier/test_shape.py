@@ -146,7 +146,7 @@ def test_the_bundled_shape_model_loads_and_says_what_it_was_trained_on():
     m = load_shape_model()
     assert m is not None and m.classes == ("Car", "Pedestrian", "Cyclist", "Misc")
     assert BUNDLED_SHAPE_MODEL.stat().st_size < 2_000_000
-    assert m.meta["command"].startswith("python scripts/train_shape.py")
+    assert m.meta["command"].startswith("python scripts/build/train_shape.py")
     assert min(m.meta["trained_on"].values()) >= 15 and m.meta["misc_logit_bias"] == 1.0
     # the thesis's Car, Pedestrian and Cyclist clusters train it too, at a quarter weight
     th = m.meta["thesis_clusters"]
