@@ -25,11 +25,14 @@ MIN_POINTS = 20
 
 
 def simulated(root: Path, profile: str, scenes: int, seed: int) -> Path:
-    """The folder of ``scenes`` simulated scans of ``profile`` from ``seed`` (made once, then reused)."""
+    """The folder of ``scenes`` simulated scans of ``profile`` from ``seed`` (made once, then reused;
+    named by the simulator's source, :func:`.prepare.simulator_key`, so that a changed simulator
+    makes new scenes instead of reusing another one's)."""
     from ..simulate.config import sensor_config
     from ..simulate.writer import simulate
+    from .prepare import simulator_key
 
-    out = Path(root) / f"{profile}_seed{seed}_n{scenes}"
+    out = Path(root) / f"{profile}_seed{seed}_n{scenes}_sim{simulator_key()}"
     if not (out / "velodyne").is_dir() or len(list((out / "velodyne").glob("*.bin"))) != scenes:
         simulate(out, scenes, seed, sensor=sensor_config(profile), overwrite=True)
     return out
@@ -88,7 +91,7 @@ def trained_model(root: Path, profile: str, scenes: int, seed: int, epochs: int)
     import sys
 
     data = simulated(root, profile, scenes, seed)
-    model = Path(root) / f"{profile}_model_seed{seed}_n{scenes}_e{epochs}.pt"
+    model = Path(root) / f"{data.name}_model_e{epochs}.pt"
     if not model.exists():
         subprocess.run([sys.executable, "-m", "delis", "train", str(data), "--background", "--epochs", str(epochs),
                         "--patience", "8", "--threads", "1", "--seed", "0", "--out", str(model), "--overwrite"],

@@ -488,3 +488,24 @@ def test_held_out_tracking_finds_every_sequence_and_scores_a_track_run(tmp_path)
     assert 0 <= fn["single"] <= fn["found"] <= fn["objects"] and rep["mot"]["centre_2m"]
     with pytest.raises(Exception, match="delis track failed"):
         track(m, str(tmp_path / "no_such_input"), tmp_path / "bad")
+
+
+def test_simulated_sensor_scenes_are_made_anew_when_the_simulator_changes(monkeypatch, tmp_path):
+    import delis.simulate.writer as W
+    from delis.experiments import prepare
+    from delis.experiments.sensors import simulated
+
+    made = []
+
+    def fake(out, scenes, seed, sensor=None, overwrite=False):
+        made.append(Path(out).name)
+        (Path(out) / "velodyne").mkdir(parents=True, exist_ok=True)
+        for i in range(scenes):
+            (Path(out) / "velodyne" / f"{i:06d}.bin").write_bytes(b"")
+
+    monkeypatch.setattr(W, "simulate", fake)
+    a = simulated(tmp_path, "vlp16", 2, 0)
+    assert simulated(tmp_path, "vlp16", 2, 0) == a and len(made) == 1   # reused
+    monkeypatch.setattr(prepare, "simulator_key", lambda: "another")
+    b = simulated(tmp_path, "vlp16", 2, 0)
+    assert b != a and b.name.endswith("_simanother") and len(made) == 2
