@@ -130,6 +130,24 @@ def misses(results: dict) -> str:
     return "\n".join(out)
 
 
+def spread(results: dict, key: str, cls: str | None = None, what: str = "found") -> str:
+    """"lo-hi" over the profiles of ``results``: the percentage of class ``cls`` ``what`` (found,
+    named) by the detector ``key``, or with ``cls`` None its false alarms per scan."""
+    vals = []
+    for r in results.values():
+        if key not in r:
+            continue
+        m = r[key]
+        if cls is None:
+            vals.append(f"{m['false_alarms'] / m['scans']:.2f}")
+        elif m[cls].get("n"):
+            vals.append(f"{100 * m[cls].get(what, 0) / m[cls]['n']:.0f}")
+    if not vals:
+        return "-"
+    vals = sorted(vals, key=float)
+    return vals[0] if vals[0] == vals[-1] else f"{vals[0]}-{vals[-1]}"
+
+
 def target_met(results: dict, target: float = 90.0) -> dict:
     """{profile: [classes whose recall with its defaults is under ``target`` %]}."""
     return {p: [c for c in CLASSES if r["own"][c].get("n") and 100 * r["own"][c]["found"] / r["own"][c]["n"] < target]

@@ -83,15 +83,18 @@ def main(argv):
               "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102. A sensor with denser "
               "rings (OS1-128, f = 0.85) keeps the HDL-64E's reach and ground: the reach shrunk by f split one "
               "more pedestrian (23/30 against 24/30).")
-        print("\nWhat blocks the target: cars reach it on every profile (93-98%) since each simulated object is "
+        print(f"\nWhat blocks the target: cars reach it on every profile ({E.spread(results, 'own', 'Car')}%) since "
+              "each simulated object is "
               "counted by its own points (its instance in labels/; counted by its box, as before 2026-12-23, "
               "the range noise left a median 18% of a car's points outside the box, and cars stayed at "
-              "75-88%). Pedestrians do not (71-86%): nearly all the misses are merges, on the simulated "
+              f"75-88%). Pedestrians do not ({E.spread(results, 'own', 'Pedestrian')}%): nearly all the misses are merges, "
+              "on the simulated "
               "HDL-64E 7 of 7 (with a car 2, another pedestrian 2, a van and pedestrians 2, a wall 1), the "
               "adaptive graph's known weakness (touching objects merge; docs/limits.md). Pedestrians and "
               "cyclists are few here (1-24 per profile): their figures move by 4-100 points per object. The "
-              "models trained here name more objects than the bundled one on every profile, but at 7-10 "
-              "false alarms per scan against 0.25-0.9: 25 epochs on 60 scenes, no shape trees, and no Misc "
+              "models trained here name more objects than the bundled one on every profile, but at "
+              f"{E.spread(results, 'trained')} false alarms per scan against {E.spread(results, 'own')}: 25 epochs "
+              "on 60 scenes, no shape trees, and no Misc "
               "prior tuned; a fair trained model needs more than this script spends. The reach and ground "
               "rules above were chosen with the objects counted by their boxes.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")

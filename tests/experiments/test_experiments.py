@@ -509,3 +509,16 @@ def test_simulated_sensor_scenes_are_made_anew_when_the_simulator_changes(monkey
     monkeypatch.setattr(prepare, "simulator_key", lambda: "another")
     b = simulated(tmp_path, "vlp16", 2, 0)
     assert b != a and b.name.endswith("_simanother") and len(made) == 2
+
+
+def test_the_sensor_tables_spread_is_computed_from_the_results():
+    from delis.experiments.sensors import spread
+
+    def m(found, n, fa, scans=4):
+        return {"Car": {"n": n, "found": found, "named": found // 2}, "Pedestrian": {"n": 0}, "false_alarms": fa,
+                "scans": scans}
+
+    res = {"a": {"own": m(9, 10, 1)}, "b": {"own": m(7, 10, 2), "trained": m(10, 10, 40)}}
+    assert spread(res, "own", "Car") == "70-90" and spread(res, "own", "Car", "named") == "30-40"
+    assert spread(res, "own") == "0.25-0.50" and spread(res, "trained") == "10.00"
+    assert spread(res, "own", "Pedestrian") == "-" and spread(res, "nothing") == "-"
