@@ -105,9 +105,10 @@ class ShapeRecipe:
     the PointNet: ``pointnet_weight`` (near, far) within and beyond ``near_range`` metres.
 
     The weight and ``misc_bias``, the Misc prior of the combination, are part of the recipe:
-    eval_real's fixed rules on every fold chose them (report.json ``weights.all_folds`` and
-    ``combined.nested.prior_all_folds``; 0.5 / 0.5 and 1.0 on the 22 folds on 2026-12-23 21:36,
-    where the trees were made with 0.6 / 0.5 and 0). They are not read from a cache."""
+    eval_real's fixed rules on every fold gave them (report.json ``weights.all_folds`` and
+    ``combined.nested.prior_all_folds``; 0.5 / 0.5, the weight rule's fallback, and 1.0 on the 22
+    folds on 2026-12-23 21:36 (docs/results/weight_rule.md); the trees of 2026-12-13 were made
+    with 0.6 / 0.5 and 0, those of 2026-12-24 with these). They are not read from a cache."""
 
     raw_step: int = 5
     min_points: int = 20

@@ -24,7 +24,10 @@ FA_BUDGET = {"camera": 0.4, "360": 1.6}
 #: :func:`delis.classify.shape.pointnet_weights` with ``near_range`` NEAR_RANGE, and its rule: the most
 #: objects found and named at Misc prior 0 with the false alarms within :data:`FA_BUDGET` on the
 #: folds it is chosen on (the first in this order on a tie). Set after seeing, on these folds, the
-#: trees veto near objects that the PointNet named right.
+#: trees veto near objects that the PointNet named right. On the 22 folds of 2026-12-23 no weight
+#: keeps the false alarms within the budget at prior 0, so the rule falls back to (0.5, 0.5) on
+#: every fold; :func:`joint_weights` is the rule that chooses with each weight's own prior
+#: (docs/results/weight_rule.md).
 WEIGHT_GRID = tuple((n, f) for n in (0.5, 0.6, 0.7, 0.8, 0.9) for f in (0.4, 0.5, 0.6))
 NEAR_RANGE = 20.0
 
@@ -110,3 +113,29 @@ def nested_weights(real, probs: dict, shape: dict):
             out[d.key] = combos[w][d.key]
             per_cluster[d.key] = scan_weights(d, *w)
     return out, chosen, choose_weights(real, combos, set(folds)), per_cluster
+
+
+def joint_weights(real, probs: dict, shape: dict):
+    """(combined probabilities with each fold's own weights, {fold: (near, far)}, {(near, far): (named,
+    within the budget, prior) on every fold}): the weights of :data:`WEIGHT_GRID` chosen per fold on
+    the other folds by the most objects found and named at the prior :func:`choose_prior` picks for
+    those weights on the same folds, with the false alarms within :data:`FA_BUDGET` (the first in
+    the grid's order on a tie; (0.5, 0.5) when none stays within it)."""
+    combos = {w: weighted(real, probs, shape, *w) for w in WEIGHT_GRID}
+    folds = sorted({d.fold for d in real if d.key in combos[WEIGHT_GRID[0]]})
+
+    def score(w, fs):
+        b = choose_prior(real, combos[w], fs)
+        rep = evaluate(real, on_folds(real, combos[w], fs), b, ap=False)
+        return sum(o["named"] for o in rep["objects"]), within_budget(rep), b
+
+    chosen = {}
+    for f in folds:
+        best, best_n = (0.5, 0.5), -1
+        for w in WEIGHT_GRID:
+            n, ok, _ = score(w, set(folds) - {f})
+            if ok and n > best_n:
+                best, best_n = w, n
+        chosen[f] = best
+    out = {d.key: combos[chosen[d.fold]][d.key] for d in real if d.key in combos[WEIGHT_GRID[0]]}
+    return out, chosen, {w: score(w, set(folds)) for w in WEIGHT_GRID}

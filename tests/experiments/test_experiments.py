@@ -522,3 +522,19 @@ def test_the_sensor_tables_spread_is_computed_from_the_results():
     assert spread(res, "own", "Car") == "70-90" and spread(res, "own", "Car", "named") == "30-40"
     assert spread(res, "own") == "0.25-0.50" and spread(res, "trained") == "10.00"
     assert spread(res, "own", "Pedestrian") == "-" and spread(res, "nothing") == "-"
+
+
+def test_the_joint_weight_rule_trusts_the_model_that_names_right(prepared):
+    from delis.experiments.selection import WEIGHT_GRID, joint_weights, nested_weights
+
+    right = {d.key: _perfect(d) for d in prepared}
+    car = {d.key: np.tile([0.91, 0.03, 0.03, 0.03], (len(d.boxes), 1)) for d in prepared}  # trees: all Car
+    out, chosen, every = joint_weights(prepared, right, car)
+    assert set(chosen) == {d.fold for d in prepared} and set(every) == set(WEIGHT_GRID)
+    # too little weight on the PointNet names fewer (the trees' false Cars need a higher prior)
+    most = max(n for n, ok, _ in every.values() if ok)
+    assert min(n for n, _, _ in every.values()) < most
+    for w in chosen.values():   # each fold takes the first of the most named (here, on every fold)
+        assert every[w][0] == most and w == next(v for v in WEIGHT_GRID if every[v][0] == most)
+    same, _, _, _ = nested_weights(prepared, right, car)
+    assert set(out) == set(same) and all(out[k].shape == same[k].shape for k in out)
