@@ -85,6 +85,38 @@ def training_sources(recipe: EvalRecipe, data: Loaded) -> set[str]:
     return set(recipe.train.sources) - (set() if data.thesis is not None else {"thesis"})
 
 
+def add_variant_arguments(ap) -> None:
+    """The options of every script that compares variants on this run's folds (an argparse parser)."""
+    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
+    ap.add_argument("--cache", default=None, help="eval_real's cache")
+    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
+    ap.add_argument("--no-results", action="store_true")
+
+
+@dataclasses.dataclass
+class Predictions:
+    """The default run's held-out predictions ({source/frame: probabilities}), from its cache: the
+    training sources, the thesis clusters the trees train on (or None), the PointNet's, the trees'."""
+
+    sources: set
+    thesis: object
+    pointnet: dict
+    trees: dict
+
+
+def held_out(recipe: EvalRecipe, data: Loaded) -> Predictions:
+    """The PointNet's and the trees' out-of-fold predictions of :func:`main_run` (one torch thread)."""
+    import torch
+
+    torch.set_num_threads(1)
+    sources = training_sources(recipe, data)
+    thesis = data.thesis if "thesis" in sources else None
+    fr, tr, pred = recipe.folds, recipe.train, data.cache / "pred"
+    probs = run_lodo(data.real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", log)
+    shape = run_shape_lodo(data.real, fr, tr.seed, data.stage, pred, thesis, log)
+    return Predictions(sources, thesis, probs, shape)
+
+
 def write_variant_results(name: str, title: str, body: str, script: str, argv, root, data: Loaded,
                           folder=None) -> Path:
     """<folder>/<name>.md (default docs/results/) of a script that compares variants on this run's

@@ -56,10 +56,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="1,2,3", help="the PointNet training seeds (comma list; the first alone "
                                                      "is eval_real.py's default)")
-    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
-    ap.add_argument("--cache", default=None, help="eval_real's cache")
-    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
-    ap.add_argument("--no-results", action="store_true")
+    er.add_variant_arguments(ap)
     a = ap.parse_args(argv)
     import torch
 

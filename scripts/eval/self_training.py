@@ -26,7 +26,6 @@ from delis.experiments.selection import nested_choice, nested_prior, nested_weig
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
-from delis.experiments.training import run_lodo, run_shape_lodo
 
 
 #: the Misc priors of the trade table
@@ -46,23 +45,15 @@ def name(choice) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
-    ap.add_argument("--cache", default=None, help="eval_real's cache")
-    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
-    ap.add_argument("--no-results", action="store_true")
+    er.add_variant_arguments(ap)
     ap.add_argument("--no-pointnet", dest="pointnet", action="store_false",
                     help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)")
     a = ap.parse_args(argv)
-    import torch
-
-    torch.set_num_threads(1)
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
-    sources = er.training_sources(recipe, data)
-    thesis = data.thesis if "thesis" in sources else None
+    held = er.held_out(recipe, data)
+    sources, thesis, probs, teacher = held.sources, held.thesis, held.pointnet, held.trees
     real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
-    probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
-    teacher = run_shape_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
     students = run_selftrain_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
     n_folds = len({d.fold for d in real})
 

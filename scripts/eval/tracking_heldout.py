@@ -24,7 +24,6 @@ from delis.experiments import eval_real as er
 from delis.experiments.heldout_tracking import evaluate, fold_models, sequence_inputs, track
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.selection import nested_prior, nested_weights
-from delis.experiments.training import run_lodo, run_shape_lodo
 
 NAMINGS = ("single", "online", "offline")
 MATCHING = {"centre_2m": "centre 2 m", "bev_iou": "BEV IoU 0.5"}
@@ -79,22 +78,13 @@ def mot_rows(rows) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
-    ap.add_argument("--cache", default=None, help="eval_real's cache")
-    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
-    ap.add_argument("--no-results", action="store_true")
+    er.add_variant_arguments(ap)
     ap.add_argument("--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows")
     a = ap.parse_args(argv)
-    import torch
-
-    torch.set_num_threads(1)
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
-    sources = er.training_sources(recipe, data)
-    thesis = data.thesis if "thesis" in sources else None
-    real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
-    probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
-    shape = run_shape_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
+    held = er.held_out(recipe, data)
+    real, sources, probs, shape = data.real, held.sources, held.pointnet, held.trees
     both, weights, _, _ = nested_weights(real, probs, shape)
     _, priors, _ = nested_prior(real, both)
     kiss = a.kiss and importlib.util.find_spec("kiss_icp") is not None

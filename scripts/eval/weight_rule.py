@@ -19,22 +19,16 @@ from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import FA_BUDGET, joint_weights, nested_prior, nested_weights
-from delis.experiments.training import run_lodo, run_shape_lodo
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=None, help="the shared KITTI folder (default: $DELIS_DATA, ../shared/kitti)")
-    ap.add_argument("--cache", default=None, help="eval_real's cache")
-    ap.add_argument("--results", default=None, help="folder of the result file [docs/results]")
-    ap.add_argument("--no-results", action="store_true")
+    er.add_variant_arguments(ap)
     a = ap.parse_args(argv)
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
-    sources = er.training_sources(recipe, data)
-    real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
-    probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", er.log)
-    shape = run_shape_lodo(real, fr, tr.seed, data.stage, pred, data.thesis if "thesis" in sources else None, er.log)
+    held = er.held_out(recipe, data)
+    real, probs, shape = data.real, held.pointnet, held.trees
     n_folds = len({d.fold for d in real})
     summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
     default, chosen_d, _, _ = nested_weights(real, probs, shape)
