@@ -306,6 +306,17 @@ def _pct(a, n) -> str:
     return f"{100.0 * a / n:.1f}" if n else "-"
 
 
+def mot_cells(m: dict, counts: bool = True) -> str:
+    """One class's MOT figures (:func:`mot_metrics`) as table cells: HOTA, DetA, AssA, MOTA, IDF1,
+    ID switches, per track, (with ``counts``: fragmentations,) ground-truth tracks, (predicted
+    tracks,) TP, FN, FP."""
+    pt = "-" if m["IDSW_per_track"] is None else f"{m['IDSW_per_track']:.2f}"
+    cells = [f"{m[k]:.1f}" for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")] + [str(m["IDSW"]), pt]
+    cells += ([str(m["Frag"])] if counts else []) + [str(m["gt_tracks"])]
+    cells += ([str(m["pred_tracks"])] if counts else []) + [str(m[k]) for k in ("TP", "FN", "FP")]
+    return " | ".join(cells)
+
+
 def format_tracking(report: dict) -> str:
     """The report as tables a person reads."""
     lines = []
@@ -331,13 +342,6 @@ def format_tracking(report: dict) -> str:
             lines += ["", f"MOT ({'BEV IoU >= 0.5' if kind == 'bev_iou' else 'centre within 2 m'}; TrackEval)",
                       "| class | HOTA | DetA | AssA | MOTA | IDF1 | ID switches | per track | Frag | GT tracks | "
                       "tracks | TP | FN | FP |", "|---|" + "---:|" * 13]
-            for c in CLASSES:
-                m = per.get(c)
-                if m is None:
-                    continue
-                pt = "-" if m["IDSW_per_track"] is None else f"{m['IDSW_per_track']:.2f}"
-                lines.append(f"| {c} | {m['HOTA']:.1f} | {m['DetA']:.1f} | {m['AssA']:.1f} | {m['MOTA']:.1f} | "
-                             f"{m['IDF1']:.1f} | {m['IDSW']} | {pt} | {m['Frag']} | {m['gt_tracks']} | "
-                             f"{m['pred_tracks']} | {m['TP']} | {m['FN']} | {m['FP']} |")
+            lines += [f"| {c} | {mot_cells(per[c])} |" for c in CLASSES if per.get(c) is not None]
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"

@@ -55,7 +55,8 @@ _WHERE = {
     "format_miss_table": "delis.evaluate.boxes", "miss_stages": "delis.evaluate.boxes", "miss_table": "delis.evaluate.boxes",
     # tracking
     "Tracker": "delis.track.tracker", "oxts_poses": "delis.track.ego", "world_xy": "delis.track.ego",
-    "evaluate_tracking": "delis.evaluate.tracking", "format_tracking": "delis.evaluate.tracking",
+    "evaluate_tracking": "delis.evaluate.tracking",
+    "mot_cells": "delis.evaluate.tracking",
     # simulation
     "simulate": "delis.simulate.writer",
 }

@@ -20,6 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
 from delis.experiments.heldout_tracking import evaluate, fold_models, sequence_inputs, track
 from delis.experiments.recipe import EvalRecipe
@@ -66,13 +67,8 @@ def mot_rows(rows) -> list[str]:
            "| TP | FN | FP |", "|---|---|---|---|" + "---:|" * 11]
     for name, naming, rep in rows:
         for kind, title in MATCHING.items():
-            for c, m in rep["mot"].get(kind, {}).items():
-                if m is None:
-                    continue
-                pt = "-" if m["IDSW_per_track"] is None else f"{m['IDSW_per_track']:.2f}"
-                out.append(f"| {name} | {naming} | {c} | {title} | {m['HOTA']:.1f} | {m['DetA']:.1f} | {m['AssA']:.1f} | "
-                           f"{m['MOTA']:.1f} | {m['IDF1']:.1f} | {m['IDSW']} | {pt} | {m['gt_tracks']} | {m['TP']} | "
-                           f"{m['FN']} | {m['FP']} |")
+            out += [f"| {name} | {naming} | {c} | {title} | {L.mot_cells(m, counts=False)} |"
+                    for c, m in rep["mot"].get(kind, {}).items() if m is not None]
     return out
 
 
