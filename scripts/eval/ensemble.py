@@ -87,10 +87,8 @@ def main(argv=None) -> int:
         f"The bundled numpy PointNet takes {ms:.1f} ms on an object frame's clusters (median of "
         f"{sum(d.source == 'object' for d in real)} frames, one thread, best of 5): each network more adds that "
         "to a scan."])
-    print(body)
-    if not a.no_results:
-        er.write_variant_results("ensemble", "Several PointNets averaged, held out", body,
-                                 "scripts/eval/ensemble.py", argv, a.data, data, a.results)
+    er.report_variant(a, data, "ensemble", "Several PointNets averaged, held out", body,
+                      "scripts/eval/ensemble.py", argv)
     return 0
 
 

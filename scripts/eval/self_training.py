@@ -127,10 +127,8 @@ def main(argv=None) -> int:
             "|---|" + "---:|" * len(TRADE_PRIORS),
             *(trade_row(t, rows) for t, rows in trade)]
            if pn_lines else []))
-    print(body)
-    if not a.no_results:
-        er.write_variant_results("self_training", "Self-training on the unlabelled segments, held out", body,
-                                 "scripts/eval/self_training.py", argv, a.data, data, a.results)
+    er.report_variant(a, data, "self_training", "Self-training on the unlabelled segments, held out", body,
+                      "scripts/eval/self_training.py", argv)
     return 0
 
 

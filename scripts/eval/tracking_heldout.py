@@ -126,10 +126,8 @@ def main(argv=None) -> int:
         "difference in a class probability):", "", "| fold | PointNet | trees |", "|---|---:|---:|", *checks, "",
         "Time of each `delis track` run (the whole command, start-up and writing included, on the shared "
         "machine; not a benchmark): " + "; ".join(seconds) + "."])
-    print(body)
-    if not a.no_results:
-        er.write_variant_results("tracking_heldout", "Tracking, held out: `delis track` with each sequence's fold "
-                                 "models", body, "scripts/eval/tracking_heldout.py", argv, a.data, data, a.results)
+    er.report_variant(a, data, "tracking_heldout", "Tracking, held out: `delis track` with each sequence's fold "
+                      "models", body, "scripts/eval/tracking_heldout.py", argv)
     return 0
 
 

@@ -45,10 +45,8 @@ def main(argv=None) -> int:
         "On every fold together, each weight at the prior the rule picks for it (in sample, for the reading only):", "",
         "| weights (near, far) | found and named | within the budget | prior |", "|---|---:|---|---:|",
         *(f"| {w[0]:g} / {w[1]:g} | {n} | {'yes' if ok else 'no'} | {b:g} |" for w, (n, ok, b) in every.items())])
-    print(body)
-    if not a.no_results:
-        er.write_variant_results("weight_rule", "The PointNet's weight: the rule that chooses it, held out", body,
-                                 "scripts/eval/weight_rule.py", argv, a.data, data, a.results)
+    er.report_variant(a, data, "weight_rule", "The PointNet's weight: the rule that chooses it, held out", body,
+                      "scripts/eval/weight_rule.py", argv)
     return 0
 
 
