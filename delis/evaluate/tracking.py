@@ -252,10 +252,10 @@ def read_predicted_tracks(path: str, calib) -> dict[int, list]:
 
 # --- the whole evaluation ----------------------------------------------------------------------
 
-def evaluate_tracking(gt_inputs, pred_dir: str, progress: bool = False) -> dict:
-    """``delis track`` outputs in ``pred_dir`` against the ground truth of ``gt_inputs`` (tracking
-    roots or sequences, raw drives with tracklets). Returns {"sequences": {name: {"found_named",
-    "mot": {similarity: {class: figures}}, "tracking_file"}}, "all": {...}} (see the module docstring)."""
+def read_sequences(gt_inputs, pred_dir: str, progress: bool = False) -> dict[str, tuple[list, list[dict]]]:
+    """{sequence name: (items, frames)} of the labelled sequences in ``gt_inputs`` that have
+    ``delis track`` outputs in ``pred_dir``: ``items`` (dataset, index, npz, frame number) and
+    ``frames`` their records (ground truth and prediction, in time order, without namings)."""
     from ..io.readers import open_inputs
     from ..io.tracking import frame_number, sequence_name
     from ..progress import progress as bar
@@ -271,13 +271,25 @@ def evaluate_tracking(gt_inputs, pred_dir: str, progress: bool = False) -> dict:
                 seqs[name].append((ds, i, npz, frame_number(ds, i, len(seqs[name]))))
     if not seqs:
         raise InputError("no predicted <frame>.npz matches a ground-truth frame", pred_dir)
-    report: dict = {"sequences": {}}
-    all_frames, mot_data = [], {k: defaultdict(list) for k in SIMILARITIES}
+    out = {}
     for name, items in seqs.items():
         frames = [_read_frame(ds, i, npz) for ds, i, npz, _ in bar(items, desc=f"tracking {name}", unit="frame",
                                                                    disable=not progress)]
-        if all(f["gt_boxes"] is None for f in frames):
-            continue
+        if not all(f["gt_boxes"] is None for f in frames):
+            out[name] = (items, frames)
+    if not out:
+        raise InputError("the ground truth has no labelled frame among the predicted ones",
+                         os.fspath(next(iter(gt_inputs))))
+    return out
+
+
+def evaluate_tracking(gt_inputs, pred_dir: str, progress: bool = False) -> dict:
+    """``delis track`` outputs in ``pred_dir`` against the ground truth of ``gt_inputs`` (tracking
+    roots or sequences, raw drives with tracklets). Returns {"sequences": {name: {"found_named",
+    "mot": {similarity: {class: figures}}, "tracking_file"}}, "all": {...}} (see the module docstring)."""
+    report: dict = {"sequences": {}}
+    all_frames, mot_data = [], {k: defaultdict(list) for k in SIMILARITIES}
+    for name, (items, frames) in read_sequences(gt_inputs, pred_dir, progress).items():
         track_namings(frames)
         all_frames += frames
         seq_rep = {"found_named": found_and_named(frames), "mot": {}}
@@ -294,8 +306,6 @@ def evaluate_tracking(gt_inputs, pred_dir: str, progress: bool = False) -> dict:
                     mot_data[kind][cls].append(d)
                     seq_rep["mot"][kind][cls] = mot_metrics([d]) if d["num_gt_ids"] else None
         report["sequences"][name] = seq_rep
-    if not all_frames:
-        raise InputError("the ground truth has no labelled frame among the predicted ones", gt_inputs[0])
     report["all"] = {"found_named": found_and_named(all_frames),
                      "mot": {k: {c: mot_metrics(v[c]) if any(d["num_gt_ids"] for d in v[c]) else None
                                  for c in CLASSES} for k, v in mot_data.items() if v}}
