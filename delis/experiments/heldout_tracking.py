@@ -19,6 +19,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,6 +104,20 @@ def fold_models(data, recipe, sources: set[str], fold: str, weights: tuple[float
     return FoldModels(fold, ckpt, tuple(weights), float(prior), check["pointnet"], check["trees"])
 
 
+def sequence_models(recipe, data, held, root=None, log=None) -> list[tuple[FoldModels, list[str]]]:
+    """[(a fold's models, its sequences' ``delis track`` inputs)] for every fold of eval_real's run
+    ``data`` that holds a sequence, with the PointNet weight and Misc prior its rules chose for the
+    fold on the other folds; ``held``: the run's held-out predictions (``eval_real.held_out``)."""
+    from .selection import nested_prior, nested_weights
+
+    real = data.real
+    both, weights, _, _ = nested_weights(real, held.pointnet, held.trees)
+    _, priors, _ = nested_prior(real, both)
+    return [(fold_models(data, recipe, held.sources, fold, weights[fold], priors[fold], held.pointnet, held.trees,
+                         data.cache / "tracking_models", log), inputs)
+            for fold, inputs in sequence_inputs(real, root).items()]
+
+
 def track(models: FoldModels, source: str, out: Path, offline: bool = False, odometry: str = "auto") -> float:
     """Run ``delis track SOURCE --out OUT`` with the fold's models (a fresh ``out``); returns its seconds."""
     cmd = [sys.executable, "-m", "delis", "track", source, "--out", str(out), "--no-jsonl", "--model",
@@ -118,3 +133,55 @@ def track(models: FoldModels, source: str, out: Path, offline: bool = False, odo
 def evaluate(source: str, pred: Path) -> dict:
     """``delis eval``'s tracking report of one sequence's ``delis track`` outputs."""
     return L.evaluate_tracking(source, str(pred))
+
+
+def sequence_label(source: str) -> str:
+    """A sequence's name in the tables: ``raw 0001``, ``tracking 0000``, ..."""
+    return f"tracking {source.rsplit('#', 1)[1]}" if "#" in source else "raw " + Path(source).name.split("_")[-2]
+
+
+def motion_label(source: str, odometry: str = "auto") -> str:
+    """Where ``delis track --odometry ODOMETRY`` takes the ego motion of ``source`` from (the shared
+    raw drive has oxts, its tracking sequences none)."""
+    if odometry != "auto":
+        return odometry
+    return "sensor frame" if "#" in source else "oxts"
+
+
+NAMINGS = ("single", "online", "offline")
+
+
+def _pct(a: int, n: int) -> str:
+    return f"{100.0 * a / n:.1f}" if n else "-"
+
+
+def naming_table(rows) -> list[str]:
+    """Markdown lines: per sequence, views found and named with single-scan, online and offline track
+    naming, and false alarms per scan for each; ``rows``: (name, FoldModels, found_named) with
+    :func:`delis.evaluate.tracking.found_and_named`'s dict."""
+    out = ["| sequence (ego motion) | fold's weights, prior | scans | views | found | named: single scan | online track "
+           "| offline track | false alarms / scan: single | online | offline |", "|---|---|" + "---:|" * 9]
+    for name, m, fn in rows:
+        s = max(fn["scans"], 1)
+        fa = fn["false_alarms"]
+        out.append(f"| {name} | {m.weights[0]:g} / {m.weights[1]:g}, {m.prior:g} | {fn['scans']} | {fn['objects']} | "
+                   f"{_pct(fn['found'], fn['objects'])} | " + " | ".join(_pct(fn[n], fn["objects"]) for n in NAMINGS)
+                   + " | " + " | ".join(f"{fa[n] / s:.2f}" for n in NAMINGS) + " |")
+    return out
+
+
+def sequence_naming(recipe, data, held, root=None, log=None) -> list[tuple[str, FoldModels, dict]]:
+    """[(sequence name, its fold's models, found and named)] for every labelled sequence of eval_real's
+    run ``data``: one online ``delis track`` run with the fold's models gives the single-scan, online
+    and offline namings (:func:`delis.evaluate.tracking.found_and_named`), ego motion as ``auto``."""
+    log = log or (lambda m: None)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="delis_sequence_naming_") as work:
+        for m, inputs in sequence_models(recipe, data, held, root, log):
+            for src in inputs:
+                out = Path(work) / str(len(rows))
+                s = track(m, src, out)
+                (rep,) = evaluate(src, out)["sequences"].values()
+                rows.append((f"{sequence_label(src)} ({motion_label(src)})", m, rep["found_named"]))
+                log(f"tracking: {rows[-1][0]} in {s:.0f} s")
+    return rows

@@ -22,35 +22,15 @@ from pathlib import Path
 
 from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
-from delis.experiments.heldout_tracking import evaluate, fold_models, sequence_inputs, track
+from delis.experiments.heldout_tracking import (NAMINGS, evaluate, motion_label, naming_table, sequence_label,
+                                                 sequence_models, track)
 from delis.experiments.recipe import EvalRecipe
-from delis.experiments.selection import nested_prior, nested_weights
 
-NAMINGS = ("single", "online", "offline")
 MATCHING = {"centre_2m": "centre 2 m", "bev_iou": "BEV IoU 0.5"}
 
 
 def pct(a: int, n: int) -> str:
     return f"{100.0 * a / n:.1f}" if n else "-"
-
-
-def label(source: str, odometry: str) -> str:
-    """A sequence's name in the tables: raw 0001, tracking 0000, ... and its ego motion."""
-    name = f"tracking {source.rsplit('#', 1)[1]}" if "#" in source else "raw " + Path(source).name.split("_")[-2]
-    return f"{name} ({odometry})"
-
-
-def naming_rows(rows) -> list[str]:
-    out = ["| sequence (ego motion) | fold's weights, prior | scans | views | found | named: single scan | online track "
-           "| offline track | false alarms / scan: single | online | offline |", "|---|---|" + "---:|" * 9]
-    for name, m, rep in rows:
-        fn = rep["found_named"]
-        s = max(fn["scans"], 1)
-        fa = fn["false_alarms"]
-        out.append(f"| {name} | {m.weights[0]:g} / {m.weights[1]:g}, {m.prior:g} | {fn['scans']} | {fn['objects']} | "
-                   f"{pct(fn['found'], fn['objects'])} | " + " | ".join(pct(fn[n], fn["objects"]) for n in NAMINGS)
-                   + " | " + " | ".join(f"{fa[n] / s:.2f}" for n in NAMINGS) + " |")
-    return out
 
 
 def class_rows(rows) -> list[str]:
@@ -80,17 +60,12 @@ def main(argv=None) -> int:
     recipe = EvalRecipe()
     data = er.load(recipe, a.data, a.cache)
     held = er.held_out(recipe, data)
-    real, sources, probs, shape = data.real, held.sources, held.pointnet, held.trees
-    both, weights, _, _ = nested_weights(real, probs, shape)
-    _, priors, _ = nested_prior(real, both)
     kiss = a.kiss and importlib.util.find_spec("kiss_icp") is not None
     naming, mot, checks, seconds = [], [], [], []
     work = Path(tempfile.mkdtemp(prefix="delis_track_heldout_"))
     try:
-        for fold, inputs in sequence_inputs(real, a.data).items():
-            m = fold_models(data, recipe, sources, fold, weights[fold], priors[fold], probs, shape,
-                            data.cache / "tracking_models", er.log)
-            checks.append(f"| {fold} | {m.pointnet_diff:.2g} | {m.trees_diff:.2g} |")
+        for m, inputs in sequence_models(recipe, data, held, a.data, er.log):
+            checks.append(f"| {m.fold} | {m.pointnet_diff:.2g} | {m.trees_diff:.2g} |")
             for src in inputs:
                 runs = [("auto", False), ("auto", True)]
                 if kiss and "#" in src:
@@ -100,8 +75,7 @@ def main(argv=None) -> int:
                     s = track(m, src, out, offline, odo)
                     rep = evaluate(src, out)["sequences"]
                     (seq_rep,) = rep.values()
-                    motion = "oxts" if odo == "auto" and "#" not in src else ("sensor frame" if odo == "auto" else odo)
-                    name = label(src, motion)
+                    name = f"{sequence_label(src)} ({motion_label(src, odo)})"
                     seconds.append(f"{name}{', offline' if offline else ''}: {s:.0f} s")
                     er.log(seconds[-1])
                     if not offline:
@@ -118,7 +92,7 @@ def main(argv=None) -> int:
         "offline: one online run gives all three). False alarms: background clusters in the camera's view within "
         "40 m named Car, Pedestrian or Cyclist. Nothing in the tracker or the naming rule was chosen on these "
         "figures (docs/results/tracking.md says how its settings were set).", "",
-        *naming_rows(naming), "", "By class:", "", *class_rows(naming), "",
+        *naming_table([(n, m, r['found_named']) for n, m, r in naming]), "", "By class:", "", *class_rows(naming), "",
         "Multi-object tracking (TrackEval), confirmed named tracks against the labelled tracks; Van (for Car), "
         "DontCare boxes and objects under 20 points or beyond 40 m are ignored regions; ID switches per track = "
         "ID switches / ground-truth tracks:", "", *mot_rows(mot), "",

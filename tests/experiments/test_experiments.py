@@ -464,7 +464,8 @@ def test_pseudo_clusters_are_the_sure_unlabelled_segments_with_their_points(prep
 @pytest.mark.realdata
 def test_held_out_tracking_finds_every_sequence_and_scores_a_track_run(tmp_path):
     from delis.classify.checkpoint import BUNDLED_MODEL
-    from delis.experiments.heldout_tracking import FoldModels, evaluate, sequence_inputs, track
+    from delis.experiments.heldout_tracking import (FoldModels, evaluate, motion_label, naming_table, sequence_inputs,
+                                                    sequence_label, track)
 
     root = need(D.data_root() / "tracking" / "training").parent.parent
     scans = D.real_scans(root, raw_step=5)
@@ -486,6 +487,10 @@ def test_held_out_tracking_finds_every_sequence_and_scores_a_track_run(tmp_path)
     fn = rep["found_named"]
     assert fn["scans"] == len(list((tmp_path / "out").glob("*.npz"))) and fn["objects"] > 0
     assert 0 <= fn["single"] <= fn["found"] <= fn["objects"] and rep["mot"]["centre_2m"]
+    name = f"{sequence_label(short)} ({motion_label(short)})"
+    assert name == f"tracking {short.rsplit('#', 1)[1]} (sensor frame)"
+    head, _, row = naming_table([(name, m, fn)])
+    assert head.count("|") == row.count("|") and row.startswith(f"| {name} | 0.5 / 0.5, 1 | {fn['scans']} | {fn['objects']} |")
     with pytest.raises(Exception, match="delis track failed"):
         track(m, str(tmp_path / "no_such_input"), tmp_path / "bad")
 
@@ -538,3 +543,53 @@ def test_the_joint_weight_rule_trusts_the_model_that_names_right(prepared):
         assert every[w][0] == most and w == next(v for v in WEIGHT_GRID if every[v][0] == most)
     same, _, _, _ = nested_weights(prepared, right, car)
     assert set(out) == set(same) and all(out[k].shape == same[k].shape for k in out)
+
+
+def _track_frames():
+    """Two scans of one car's track (first far and Misc, then near and Car) and a background track
+    that is once surely a Car: frame records as evaluate.tracking's read_sequences gives them."""
+    names = ["Car", "Pedestrian", "Cyclist", "Misc"]
+    obj = {"type": "Car", "status": "found", "range": 20.0, "cluster": 0}
+    return [
+        {"class_names": names, "track_ids": np.array([0, 1]), "n_points": np.array([30, 40]),
+         "class_scores": np.array([[0.2, 0, 0, 0.8], [0.95, 0, 0, 0.05]]), "single": np.array([3, 0]),
+         "objects": [obj], "background": np.array([False, True])},
+        {"class_names": names, "track_ids": np.array([0, 1]), "n_points": np.array([400, 40]),
+         "class_scores": np.array([[0.9, 0, 0, 0.1], [0.1, 0, 0, 0.9]]), "single": np.array([0, 3]),
+         "objects": [obj], "background": np.array([False, True])},
+        {"class_names": names, "track_ids": np.array([0, 1]), "n_points": np.array([60, 40]),
+         "class_scores": np.array([[0.3, 0, 0, 0.7], [0.1, 0, 0, 0.9]]), "single": np.array([3, 3]),
+         "objects": [obj], "background": np.array([False, True])},
+    ]
+
+
+def test_online_rules_name_tracks_by_their_views_so_far():
+    from delis.evaluate.tracking import found_and_named, track_namings
+    from delis.experiments import online_rules as R
+
+    rules = R.family()
+    shipped = R.apply(_track_frames(), rules[R.SHIPPED])
+    frames = _track_frames()
+    track_namings(frames)
+    assert shipped == found_and_named(frames)   # the shipped rule is delis track's own
+    alone = R.apply(_track_frames(), rules["the view alone"])
+    assert (alone["online"], alone["false_alarms"]["online"]) == (1, 1)   # the near view only; the sure background once
+    keep = R.apply(_track_frames(), rules["sticky: 1 view >= 0.9"])
+    # the car keeps its name from the near view on (2 of 3) and the background track keeps Car (3 alarms)
+    assert (keep["online"], keep["false_alarms"]["online"]) == (2, 3)
+    assert R.apply(_track_frames(), rules["sticky: 2 views >= 0.9"])["online"] == 1
+    ev = R.evidence(_track_frames())
+    assert ev == {"object_tracks": 1, "object_tracks_dense_misc": 0, "object_tracks_background": 0,
+                  "background_tracks": 1, "background_tracks_sure": 1}
+
+
+def test_online_rule_is_chosen_on_the_other_sequences_within_their_false_alarms():
+    from delis.experiments.online_rules import SHIPPED, nested_choice
+
+    def fn(named, fa, single_fa):
+        return {"online": named, "false_alarms": {"online": fa, "single": single_fa}}
+
+    table = {("a", SHIPPED): fn(5, 1, 2), ("a", "keep"): fn(9, 3, 2), ("a", "vote"): fn(6, 2, 2),
+             ("b", SHIPPED): fn(5, 1, 1), ("b", "keep"): fn(9, 1, 1), ("b", "vote"): fn(4, 0, 1)}
+    # for a: on b, keep names most within b's budget; for b: on a, keep is over a's budget, vote names more than shipped
+    assert nested_choice(table, ["a", "b"], [SHIPPED, "keep", "vote"]) == {"a": "keep", "b": "vote"}

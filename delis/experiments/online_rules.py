@@ -1,0 +1,139 @@
+"""Online naming rules for tracks, compared held out (``scripts/eval/online_rules.py``).
+
+``delis track`` names a cluster online by its track's scans so far (:func:`delis.track.tracker.
+online_probs`). Here a family of other rules is run on the same recorded tracks, read from ``delis
+track`` outputs made with each sequence's own fold models (:mod:`.heldout_tracking`), and one rule is
+chosen per sequence on the *other* sequences (:func:`nested_choice`). A rule sees, view by view in
+time order, the view's class probabilities and point count, and keeps what it likes per track; it
+returns the view's class. Nothing here is on the shipped path.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+
+import numpy as np
+
+from ..evaluate.tracking import CLASSES, found_and_named, track_namings
+
+#: a rule: (the track's state dict, the view's probabilities (C,), its point count, Misc's index) -> class
+Rule = Callable[[dict, np.ndarray, int, int], int]
+
+
+def single(state: dict, p: np.ndarray, n: int, misc: int) -> int:
+    """The view alone."""
+    return int(p.argmax())
+
+
+def track_mean(state: dict, p: np.ndarray, n: int, misc: int) -> int:
+    """The track's ``sqrt(n)``-weighted mean probability so far, without the view's own half."""
+    w = float(np.sqrt(max(n, 1)))
+    state["w"] = state.get("w", 0.0) + w
+    state["p"] = state.get("p", 0.0) + w * p
+    return int(state["p"].argmax())
+
+
+def sticky(tau: float, k: int) -> Rule:
+    """A track keeps Car, Pedestrian or Cyclist once ``k`` of its views so far named that class with
+    probability >= ``tau`` (the class with most such views); before that, the view alone."""
+    def rule(state, p, n, misc):
+        count = state.setdefault("count", np.zeros(len(p)))
+        q = p.copy()
+        q[misc] = 0.0
+        c = int(q.argmax())
+        if q[c] >= tau:
+            count[c] += 1
+        return int(count.argmax()) if count.max() >= k else int(p.argmax())
+    return rule
+
+
+def vote(tau: float, misc_tau: float) -> Rule:
+    """Confident views vote: a view whose top class reaches ``tau`` (Misc: ``misc_tau``) gives that
+    class a vote; the track takes the class with most votes so far, the view alone until the first."""
+    def rule(state, p, n, misc):
+        votes = state.setdefault("votes", np.zeros(len(p)))
+        c = int(p.argmax())
+        if p[c] >= (misc_tau if c == misc else tau):
+            votes[c] += 1
+        return int(votes.argmax()) if votes.max() > 0 else c
+    return rule
+
+
+SHIPPED = "shipped (half the track's mean, half the view)"
+
+
+def family() -> dict[str, Rule | None]:
+    """The rules compared, by name; ``None`` is the shipped rule (:func:`track_namings`)."""
+    rules: dict[str, Rule | None] = {SHIPPED: None, "the view alone": single, "the track's mean": track_mean}
+    for tau, k in itertools.product((0.5, 0.6, 0.7, 0.8, 0.9), (1, 2, 3, 4)):
+        rules[f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}"] = sticky(tau, k)
+    for tau, m in itertools.product((0.5, 0.7, 0.9), (0.5, 0.7, 0.9, 0.99)):
+        rules[f"vote: >= {tau:g}, Misc >= {m:g}"] = vote(tau, m)
+    return rules
+
+
+def apply(frames: list[dict], rule: Rule | None) -> dict:
+    """:func:`found_and_named` of one sequence's frame records with ``rule`` as the online naming
+    (the ``offline`` column is then the shipped offline naming)."""
+    track_namings(frames)
+    if rule is not None:
+        misc = frames[0]["class_names"].index("Misc") if frames else 0
+        states: dict[int, dict] = {}
+        for f in frames:
+            f["online"] = np.array([rule(states.setdefault(int(t), {}), np.asarray(f["class_scores"][j], np.float64),
+                                         int(f["n_points"][j]), misc) for j, t in enumerate(f["track_ids"])], np.int64)
+    return found_and_named(frames)
+
+
+def nested_choice(table: dict[tuple[str, str], dict], sequences: list[str], rules: list[str]) -> dict[str, str]:
+    """{sequence: the rule chosen for it on the other sequences}: the most views named there among
+    the rules with no more false alarms than the view alone there (ties: fewer false alarms, then
+    the earlier rule, the shipped one first). ``table[(sequence, rule)]`` is :func:`apply`'s."""
+    out = {}
+    for s in sequences:
+        others = [o for o in sequences if o != s]
+        best, key = None, None
+        for r in rules:
+            named = sum(table[(o, r)]["online"] for o in others)
+            fa = sum(table[(o, r)]["false_alarms"]["online"] for o in others)
+            budget = sum(table[(o, r)]["false_alarms"]["single"] for o in others)
+            if fa <= budget and (key is None or (named, -fa) > key):
+                best, key = r, (named, -fa)
+        out[s] = best or SHIPPED
+    return out
+
+
+def evidence(frames: list[dict], tau: float = 0.9) -> dict:
+    """Why track rules trade found objects for false alarms. Of the tracks that hold a found labelled
+    object: how many have a view named Misc with probability >= ``tau`` that is denser than every
+    view that named the object's class so, and how many also hold a background view (the track
+    went from the object to something else, and takes its name along). Of the background tracks (no found object; a view in the
+    camera's view within 40 m, as the false alarms count): how many have such a view named Car,
+    Pedestrian or Cyclist with probability >= ``tau`` anywhere (a name such a track keeps when it
+    comes into the counted region)."""
+    names = frames[0]["class_names"] if frames else []
+    misc = names.index("Misc") if names else 0
+    obj: dict[int, str] = {}
+    for f in frames:
+        for r in f["objects"]:
+            if r["status"] == "found" and r["type"] in CLASSES:
+                obj.setdefault(int(f["track_ids"][r["cluster"]]), r["type"])
+    views: dict[int, list[tuple[int, np.ndarray, bool]]] = {}
+    for f in frames:
+        for j, t in enumerate(f["track_ids"]):
+            views.setdefault(int(t), []).append((int(f["n_points"][j]), np.asarray(f["class_scores"][j]),
+                                                 bool(f["background"][j])))
+    out = {"object_tracks": 0, "object_tracks_dense_misc": 0, "object_tracks_background": 0, "background_tracks": 0,
+           "background_tracks_sure": 0}
+    for t, vs in views.items():
+        if t in obj:
+            c = names.index(obj[t])
+            right = max((n for n, p, _ in vs if p[c] >= tau), default=0)
+            out["object_tracks"] += 1
+            out["object_tracks_dense_misc"] += any(p[misc] >= tau and n > right for n, p, _ in vs)
+            out["object_tracks_background"] += any(bg for *_, bg in vs)
+        elif any(bg for *_, bg in vs):
+            out["background_tracks"] += 1
+            out["background_tracks_sure"] += any(np.delete(p, misc).max() >= tau for _, p, _ in vs)
+    return out
