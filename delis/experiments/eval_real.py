@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _lib as L
+from .heldout_tracking import naming_table, sequence_naming
 from .data import LOCKED_DRIVES, cache_dir, clusters_dir, data_root, locked_folds, real_scans
 from .metrics import evaluate, headline_summary, summary_row
 from .prepare import load_prepared, prepare_sim, simulator_key, stage_key
@@ -158,7 +159,7 @@ def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, 
     else:
         shut = locked_folds({d.drive: d.fold for d in data.real}) if recipe.report_locked else set()
         rest = dataclasses.replace(data, real=[d for d in data.real if d.fold not in shut])
-        report, headline = main_run(rest, recipe, sources, command, say, out)
+        report, headline = main_run(rest, recipe, sources, command, say, out, root)
         if recipe.report_locked:
             report["locked"] = locked_run(data, rest, recipe, sources, report, say)
             if headline is not None:  # the README shows it beside the held-out figures
@@ -176,7 +177,7 @@ def run(recipe: EvalRecipe, command: str, root=None, cache: Path | None = None, 
     return report
 
 
-def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, say, out: Path) -> dict:
+def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, say, out: Path, root=None) -> dict:
     real, fr, tr = data.real, recipe.folds, recipe.train
     pred = data.cache / "pred"
     probs = run_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, "main", log)
@@ -215,8 +216,25 @@ def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, 
             report[name]["nested"] = {k: v for k, v in rep.items() if k != "objects"} | {
                 "summary": summary_row(rep), "priors": chosen, "prior_all_folds": overall,
                 "grid": PRIOR_GRID, "budget": FA_BUDGET}
+    if recipe.tracking and recipe.shape and not fr.group_folds:
+        report["tracking"] = tracking_run(data, recipe, Predictions(sources, data.thesis if "thesis" in sources else None,
+                                                                     probs, shape), root, say)
     OOFRecords.from_prepared(real, probs, shape, weights).save(out / "oof_clusters.npz")
     return report, headline
+
+
+def tracking_run(data: Loaded, recipe: EvalRecipe, held: Predictions, root, say) -> dict:
+    """Every labelled sequence of the run's folds, tracked scan by scan by ``delis track`` with its
+    fold's PointNet and trees (:func:`.heldout_tracking.sequence_naming`): views found and named by
+    the scan alone, by the track online and by the track offline, side by side."""
+    rows = sequence_naming(recipe, data, held, root, log)
+    if not rows:
+        return {}
+    say("\n### Sequences: every scan tracked by `delis track` with its fold's models, weights and prior (online; "
+        "the offline naming from the same tracks)\n")
+    say("\n".join(naming_table(rows)))
+    return {name: {"fold": m.fold, "weights": list(m.weights), "prior": m.prior, "found_named": fn}
+            for name, m, fn in rows}
 
 
 def locked_run(data: Loaded, rest: Loaded, recipe: EvalRecipe, sources: set[str], report: dict, say) -> dict:

@@ -69,7 +69,9 @@ class EvalRecipe:
     shape: also the shape model and the combination; misc_bias: the Misc priors the tables are
     printed at; ablation: the ablation's variants instead of the main run; report_locked: after
     the main run, the figures of the locked drive (:data:`delis.experiments.data.LOCKED_DRIVES`,
-    which every run leaves out otherwise)."""
+    which every run leaves out otherwise); tracking: also track every labelled sequence with its
+    fold's models and report single-scan, online and offline naming side by side
+    (:func:`delis.experiments.heldout_tracking.sequence_naming`)."""
 
     train: TrainRecipe = TrainRecipe()
     folds: FoldRecipe = FoldRecipe()
@@ -77,6 +79,7 @@ class EvalRecipe:
     misc_bias: tuple[float, ...] = (0.0, 1.0)
     ablation: bool = False
     report_locked: bool = False
+    tracking: bool = True
 
     def as_dict(self) -> dict:
         """report.json's "recipe" (the training recipe, and the learning curve's drawn drives)."""

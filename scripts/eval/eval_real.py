@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--train-drives", type=int, default=0, help="train each fold on this many other drives")
     ap.add_argument("--no-shape", dest="shape", action="store_false", help="leave out the shape model")
     ap.add_argument("--ablation", action="store_true", help="the training sources' ablation instead")
+    ap.add_argument("--no-tracking", dest="tracking", action="store_false",
+                    help="leave out the sequences tracked by `delis track` with their folds' models")
     ap.add_argument("--report-locked", action="store_true",
                     help="after the main run, report on the locked drive (left out of every run otherwise): once")
     a = ap.parse_args(argv)
@@ -67,7 +69,8 @@ def main(argv=None) -> int:
         folds=FoldRecipe(raw_step=a.raw_step, min_points=a.min_points,
                          folds=tuple(f for f in a.folds.split(",") if f), group_folds=a.group_folds,
                          train_drives=a.train_drives, by=a.fold_by),
-        shape=a.shape, misc_bias=tuple(a.misc_bias), ablation=a.ablation, report_locked=a.report_locked)
+        shape=a.shape, misc_bias=tuple(a.misc_bias), ablation=a.ablation, report_locked=a.report_locked,
+        tracking=a.tracking)
     command = command_line("scripts/eval/eval_real.py", argv)
     rep = er.run(recipe, command, a.data, a.cache, a.out, a.sim_dir)
     if not a.no_results:
