@@ -274,7 +274,7 @@ def locked_run(data: Loaded, rest: Loaded, recipe: EvalRecipe, sources: set[str]
                             f"before the drive arrived", bundled))
     for name, title, pr in runs:
         rep = evaluate(locked, pr, 0.0)
-        say(f"\n### The locked drive ({', '.join(shut)}; {len(locked)} scans), reported once: {title}\n")
+        say(f"\n### The locked drive ({', '.join(shut)}; {len(locked)} scans), left out of every choice: {title}\n")
         say(tables(rep, prior="as chosen (above)"))
         out[name] = {k: v for k, v in rep.items() if k != "objects"} | {"summary": summary_row(rep)}
     return out

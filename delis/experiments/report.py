@@ -192,7 +192,7 @@ def headline_table(folder: str | Path | None = None) -> str:
     if lk:
         def once(r):
             return f"{pct(r['named'], r['objects'])}, {f2(r.get('fa_camera_per_scan'))} false alarms a scan"
-        rows.append(f"| the locked drive, reported once: found and named, false alarms | bundled models "
+        rows.append(f"| the locked drive: found and named, false alarms | bundled models "
                     f"{once(lk['bundled'])}; the recipe's models trained on the other folds {once(lk['fold'])} | "
                     f"{', '.join(lk['folds'])}, {lk['scans']} scan(s), left out of every choice | {link} |")
     notes = [f"Held out, leave one place out: `{ev['command']}` ({ev['date']})."]
