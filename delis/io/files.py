@@ -116,3 +116,26 @@ class StdinScan(Dataset):
 
     def __getitem__(self, i: int) -> Scan:
         return Scan("stdin", "<stdin>", parse_points(self._stream.read()))
+
+
+class PipeScan(Dataset):
+    """One scan read from a named pipe or a device given by its path: ``delis run <(zcat x.bin.gz)``,
+    a FIFO, ``/dev/stdin``. It is read once, as it comes, and its format told by its first bytes as
+    standard input's is; the frame id is the name's stem (``--frame`` renames it)."""
+
+    kind = "pipe"
+
+    def __init__(self, path: str):
+        self.root = path
+        self.frames = [Path(path).stem or "stdin"]
+
+    def path_of(self, i: int) -> str:
+        return self.root
+
+    def __getitem__(self, i: int) -> Scan:
+        try:
+            with open(self.root, "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise InputError(f"cannot read scan: {e.strerror or e}", self.root) from None
+        return Scan(self.frames[0], self.root, parse_points(data, self.root))

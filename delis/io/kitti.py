@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -37,11 +38,14 @@ def read_velodyne(path: str | os.PathLike) -> np.ndarray:
     """
     path = os.fspath(path)
     try:
-        size = os.path.getsize(path)
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):   # a named pipe or a device: no size before it is read
+            with open(path, "rb") as f:
+                return parse_velodyne(f.read(), path)
+        check_scan_size(st.st_size, path)
+        return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
     except OSError as e:
-        raise InputError(f"cannot read scan: {e.strerror}", path) from None
-    check_scan_size(size, path)
-    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+        raise InputError(f"cannot read scan: {e.strerror or e}", path) from None
 
 
 def parse_velodyne(data: bytes, path: str = "<stdin>") -> np.ndarray:

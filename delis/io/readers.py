@@ -31,7 +31,7 @@ from typing import Iterator, Sequence
 
 from ..errors import InputError
 from .base import Dataset, Scan
-from .files import SCAN_READERS, BinFiles, ScanFiles, StdinScan, is_scan_file, read_points, scan_files_in
+from .files import SCAN_READERS, BinFiles, PipeScan, ScanFiles, StdinScan, is_scan_file, read_points, scan_files_in
 from .kitti import gt_from_objects
 from .objects import KittiObjectRoot, attach_object_gt, is_object_root
 from .raw import RawDrive, is_raw_drive
@@ -40,7 +40,7 @@ from .semantic import Sequence as SemanticSequence
 from .semantic import is_sequence, read_point_labels
 
 # the names this module held before each input kind had a module of its own
-__all__ = ["SCAN_READERS", "ScanFiles", "read_points", "BinFiles", "Dataset", "KittiObjectRoot", "RawDrive", "RosBag", "Scan", "SemanticSequence", "StdinScan",
+__all__ = ["SCAN_READERS", "ScanFiles", "read_points", "BinFiles", "Dataset", "KittiObjectRoot", "RawDrive", "RosBag", "Scan", "SemanticSequence", "StdinScan", "PipeScan",
            "attach_object_gt", "gt_from_objects", "is_object_root", "iter_scans", "open_input", "open_inputs",
            "read_point_labels"]
 
@@ -64,6 +64,8 @@ def open_input(spec: str, topic: str | None = None) -> Dataset:
         return _raw_drive_scans(paths) or ScanFiles(paths, root=spec)
     if not p.exists():
         raise InputError("no such file or directory", spec)
+    if not p.is_file() and not p.is_dir():   # a named pipe or a device, <(zcat x.bin.gz): one scan
+        return PipeScan(spec)
     if is_rosbag(p):
         return RosBag(spec, topic)
     if p.is_file():

@@ -226,3 +226,43 @@ def test_a_scan_on_standard_input(tmp_path):
     assert np.load(tmp_path / "o" / "stdin.npz")["labels"].shape == (len(pts),)
     p = subprocess.run([sys.executable, "-m", "delis", "segment", "-"], input=b"\0" * 20, capture_output=True)
     assert p.returncode != 0 and b"<stdin>: size 20 bytes is not a multiple of 16" in p.stderr
+
+
+def _feed(fifo, data: bytes) -> None:
+    """Write ``data`` into the named pipe ``fifo`` from another thread (its reader blocks until then)."""
+    import threading
+
+    def write():
+        with open(fifo, "wb") as f:
+            f.write(data)
+
+    threading.Thread(target=write, daemon=True).start()
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="named pipes are POSIX")
+def test_a_named_pipe_is_read_as_it_comes(tmp_path):
+    """``delis run <(zcat scan.bin.gz)`` hands delis /dev/fd/N, a pipe: it used to fail as "cannot
+    write: Not a directory" (the pipe taken for a folder), and a pipe inside velodyne/ as an empty
+    scan (its size is 0 before it is read)."""
+    pts = synthetic_scan()
+    f = tmp_path / "scan.bin"
+    f.write_bytes(pts.tobytes())
+    fifo = tmp_path / "pipe.bin"
+    os.mkfifo(fifo)
+    _feed(fifo, pts.tobytes())
+    ds = open_input(str(fifo))
+    assert ds.frames == ["pipe"] and np.array_equal(ds[0].points, pts)
+    _feed(fifo, pts.tobytes())
+    np.testing.assert_array_equal(read_velodyne(fifo), pts)
+    # the command, as a shell's process substitution gives it: the same clusters as the file
+    code, _, err = delis("segment", f, "--no-jsonl", "--out", tmp_path / "file")
+    assert code == 0, err
+    _feed(fifo, pts.tobytes())
+    code, _, err = delis("segment", fifo, "--no-jsonl", "--frame", "scan", "--out", tmp_path / "pipe")
+    assert code == 0, err
+    a, b = np.load(tmp_path / "file" / "scan.npz"), np.load(tmp_path / "pipe" / "scan.npz")
+    for k in ("labels", "centroids", "boxes", "raw_points"):
+        np.testing.assert_array_equal(a[k], b[k])
+    _feed(fifo, b"\0" * 20)
+    code, _, err = delis("segment", fifo)
+    assert code != 0 and f"{fifo}: size 20 bytes is not a multiple of 16" in err and "Traceback" not in err
