@@ -46,8 +46,16 @@ __all__ = ["SCAN_READERS", "ScanFiles", "read_points", "BinFiles", "Dataset", "K
 
 
 def open_input(spec: str, topic: str | None = None) -> Dataset:
-    """One input argument -> one dataset. Raises :class:`InputError` when nothing is found.
+    """One input argument -> one dataset. Raises :class:`InputError` when nothing is found, or when
+    the input cannot be read (a folder without permission: named, not taken for an output's fault).
     ``topic``: a ROS bag's PointCloud2 topic (other inputs ignore it)."""
+    try:
+        return _open_input(spec, topic)
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror or e}", e.filename or spec) from None
+
+
+def _open_input(spec: str, topic: str | None) -> Dataset:
     if spec == "-":
         return StdinScan()
     if "#" in spec and not os.path.exists(spec):

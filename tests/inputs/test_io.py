@@ -266,3 +266,17 @@ def test_a_named_pipe_is_read_as_it_comes(tmp_path):
     _feed(fifo, b"\0" * 20)
     code, _, err = delis("segment", fifo)
     assert code != 0 and f"{fifo}: size 20 bytes is not a multiple of 16" in err and "Traceback" not in err
+
+
+def test_an_input_that_cannot_be_read_is_named_as_an_input(tmp_path, monkeypatch):
+    """An OSError while an input is opened (here a folder's listing refused) is the input's fault,
+    with its name; the CLI's catch-all had called it 'cannot write'."""
+    import delis.io.files as F
+
+    def refused(path):
+        raise PermissionError(13, "Permission denied", path)
+
+    monkeypatch.setattr(F.os, "listdir", refused)
+    with pytest.raises(InputError, match="cannot read: Permission denied") as e:
+        open_input(str(tmp_path))
+    assert str(tmp_path) in str(e.value)
