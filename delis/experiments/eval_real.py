@@ -118,6 +118,32 @@ def held_out(recipe: EvalRecipe, data: Loaded) -> Predictions:
     return Predictions(sources, thesis, probs, shape)
 
 
+@dataclasses.dataclass
+class Variant:
+    """What a script that compares variants on this run's folds starts from: its parsed options,
+    the default recipe, the run's data and its held-out predictions."""
+
+    options: object
+    recipe: EvalRecipe
+    data: Loaded
+    held: Predictions
+
+
+def open_variant(doc: str, argv=None, extra=None) -> Variant:
+    """Parse a variant script's options (:func:`add_variant_arguments`, and those ``extra(parser)``
+    adds), then load the default run's data and held-out predictions (from eval_real's cache)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_variant_arguments(ap)
+    if extra is not None:
+        extra(ap)
+    options = ap.parse_args(argv)
+    recipe = EvalRecipe()
+    data = load(recipe, options.data, options.cache)
+    return Variant(options, recipe, data, held_out(recipe, data))
+
+
 def report_variant(options, data: Loaded, name: str, title: str, body: str, script: str, argv) -> Path | None:
     """Print ``body``, the tables of a script that compares variants on this run's folds, and unless
     ``options.no_results`` (the options of :func:`add_variant_arguments`) write it to

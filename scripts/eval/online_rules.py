@@ -21,7 +21,6 @@ from delis.evaluate.tracking import read_sequences
 from delis.experiments import eval_real as er
 from delis.experiments.heldout_tracking import sequence_label, sequence_models, track
 from delis.experiments.online_rules import SHIPPED, apply, evidence, family, nested_choice
-from delis.experiments.recipe import EvalRecipe
 
 
 def cell(fn: dict) -> str:
@@ -29,14 +28,8 @@ def cell(fn: dict) -> str:
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    er.add_variant_arguments(ap)
-    a = ap.parse_args(argv)
-    recipe = EvalRecipe()
-    data = er.load(recipe, a.data, a.cache)
-    held = er.held_out(recipe, data)
+    v = er.open_variant(__doc__, argv)
+    a, recipe, data, held = v.options, v.recipe, v.data, v.held
     frames: dict[str, list[dict]] = {}
     work = Path(tempfile.mkdtemp(prefix="delis_online_rules_"))
     try:

@@ -12,7 +12,6 @@ consecutive scan of the sequences. Third: the PointNet self-trained too, at one 
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from delis.experiments import _lib as L
@@ -20,7 +19,6 @@ from delis.experiments import eval_real as er
 from delis.experiments.data import real_scans
 from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.prepare import load_prepared
-from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
@@ -44,14 +42,10 @@ def name(choice) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    er.add_variant_arguments(ap)
-    ap.add_argument("--no-pointnet", dest="pointnet", action="store_false",
-                    help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)")
-    a = ap.parse_args(argv)
-    recipe = EvalRecipe()
-    data = er.load(recipe, a.data, a.cache)
-    held = er.held_out(recipe, data)
+    v = er.open_variant(__doc__, argv, lambda ap: ap.add_argument(
+        "--no-pointnet", dest="pointnet", action="store_false",
+        help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)"))
+    a, recipe, data, held = v.options, v.recipe, v.data, v.held
     sources, thesis, probs, teacher = held.sources, held.thesis, held.pointnet, held.trees
     real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
     students = run_selftrain_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)

@@ -13,7 +13,6 @@ TrackEval's HOTA, MOTA and IDF1 per class.
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import shutil
 import sys
@@ -24,7 +23,6 @@ from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
 from delis.experiments.heldout_tracking import (NAMINGS, evaluate, motion_label, naming_table, sequence_label,
                                                  sequence_models, track)
-from delis.experiments.recipe import EvalRecipe
 
 MATCHING = {"centre_2m": "centre 2 m", "bev_iou": "BEV IoU 0.5"}
 
@@ -53,13 +51,9 @@ def mot_rows(rows) -> list[str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    er.add_variant_arguments(ap)
-    ap.add_argument("--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows")
-    a = ap.parse_args(argv)
-    recipe = EvalRecipe()
-    data = er.load(recipe, a.data, a.cache)
-    held = er.held_out(recipe, data)
+    v = er.open_variant(__doc__, argv, lambda ap: ap.add_argument(
+        "--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows"))
+    a, recipe, data, held = v.options, v.recipe, v.data, v.held
     kiss = a.kiss and importlib.util.find_spec("kiss_icp") is not None
     naming, mot, checks, seconds = [], [], [], []
     work = Path(tempfile.mkdtemp(prefix="delis_track_heldout_"))

@@ -11,23 +11,17 @@ fold (nested_prior), as in eval_real's default chain.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
-from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
 from delis.experiments.selection import FA_BUDGET, joint_weights, nested_prior, nested_weights
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    er.add_variant_arguments(ap)
-    a = ap.parse_args(argv)
-    recipe = EvalRecipe()
-    data = er.load(recipe, a.data, a.cache)
-    held = er.held_out(recipe, data)
+    v = er.open_variant(__doc__, argv)
+    a, data, held = v.options, v.data, v.held
     real, probs, shape = data.real, held.pointnet, held.trees
     n_folds = len({d.fold for d in real})
     summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
