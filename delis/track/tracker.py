@@ -6,9 +6,10 @@ Every cluster of every scan gets a track id. The rule, per scan:
    in the tracking frame: the world frame where the scans' poses are known (oxts, or LiDAR
    odometry), otherwise the sensor frame (then a parked car moves at the ego car's speed, which a
    constant-velocity model follows as long as the ego car does not turn sharply).
-2. **Match** clusters to tracks on their bird's-eye box centres: the cost is the squared
-   Mahalanobis distance of the centre from the track's predicted position; pairs beyond the
-   gate (chi-square, 2 degrees of freedom, :attr:`TrackConfig.gate`) or farther than
+2. **Match** clusters to tracks on their bird's-eye box centres: the cost is the pair's negative
+   log-likelihood under the track's predicted position (the squared Mahalanobis distance plus
+   ``log det S``, :func:`delis.track.kalman.gated_pairs`); pairs beyond the gate (chi-square on
+   the Mahalanobis distance, 2 degrees of freedom, :attr:`TrackConfig.gate`) or farther than
    :attr:`TrackConfig.max_distance` metres are not allowed; the assignment that minimises the
    sum is :func:`scipy.optimize.linear_sum_assignment`'s.
 3. **Birth**: every cluster left unmatched starts a track. A track is *confirmed* once it has
@@ -130,12 +131,12 @@ class Tracker:
         if len(self) and K:
             from scipy.optimize import linear_sum_assignment
 
-            ti, mi, d2 = kalman.gated_pairs(self.X, self.P, Z, r, cfg.max_distance, cfg.gate)
+            ti, mi, _, nll = kalman.gated_pairs(self.X, self.P, Z, r, cfg.max_distance, cfg.gate)
             if len(ti):
                 ur, ir = np.unique(ti, return_inverse=True)
                 uc, ic = np.unique(mi, return_inverse=True)
                 cost = np.full((len(ur), len(uc)), 1e6)
-                cost[ir, ic] = d2
+                cost[ir, ic] = nll
                 rr, cc = linear_sum_assignment(cost)
                 keep = cost[rr, cc] < 1e6
                 rows, cols = ur[rr[keep]], uc[cc[keep]]

@@ -127,6 +127,27 @@ def test_tracker_keeps_ids_through_noise_and_gaps_and_obeys_birth_and_death():
     assert final[next(iter(seen_ids[1]))][0] == 1 and final[next(iter(seen_ids[0]))][0] == 0
 
 
+def test_a_track_born_a_scan_ago_does_not_take_an_established_track_s_object():
+    """Tracking 0000, scans 31-32 (held-out models): an 11-point fragment beside a parked car starts a
+    track; next scan the car's cluster lies 0.48 m from that newborn track and 0.52 m from the car's
+    own prediction. On the squared Mahalanobis distance alone the newborn track, its velocity unknown
+    (8 m/s uncertain), was the nearer, took the car, and the car's track of 30 scans ended: an ID
+    switch. The cost is now the negative log-likelihood, which weighs that uncertainty."""
+    from delis.track import Tracker
+
+    tr = Tracker(2)
+    for t in range(10):   # a car seen for a second, coming nearer at 6 m/s (the sensor frame)
+        res = tr.step(np.array([[20.0 - 0.6 * t, -1.0]]), np.array([500]), np.array([[0.9, 0.1]]))
+    car = int(res["track_ids"][0])
+    # scan 10: the car and a fragment 0.45 m from it start a second track
+    res = tr.step(np.array([[14.0, -1.0], [13.8, -1.4]]), np.array([520, 11]), np.array([[0.9, 0.1], [0.2, 0.8]]))
+    assert int(res["track_ids"][0]) == car and int(res["track_ids"][1]) != car
+    fragment = int(res["track_ids"][1])
+    # scan 11: only the car, between its prediction (13.4, -1.0) and the fragment's track (13.8, -1.4)
+    res = tr.step(np.array([[13.55, -1.35]]), np.array([530]), np.array([[0.9, 0.1]]))
+    assert int(res["track_ids"][0]) == car != fragment
+
+
 def test_track_naming_outvotes_a_bad_view():
     from delis.track import Tracker
 
