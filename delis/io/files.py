@@ -8,6 +8,7 @@ module with a ``read_x(path) -> (N, 4) float32`` and one line here.
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -48,9 +49,18 @@ def parse_points(data: bytes, path: str = "<stdin>") -> np.ndarray:
 
 
 def scan_files_in(directory: str) -> list[str]:
-    """The scan files directly in ``directory``, sorted (hidden files left out, as a glob does)."""
+    """The scan files directly in ``directory``, sorted (hidden files left out, as a glob does; a
+    named pipe counts, and is read as it comes)."""
     return sorted(os.path.join(directory, f) for f in os.listdir(directory)
-                  if is_scan_file(f) and not f.startswith(".") and os.path.isfile(os.path.join(directory, f)))
+                  if is_scan_file(f) and not f.startswith(".") and _file_or_pipe(os.path.join(directory, f)))
+
+
+def _file_or_pipe(path: str) -> bool:
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:   # a broken link: not a scan here, as before
+        return False
+    return stat.S_ISREG(mode) or stat.S_ISFIFO(mode)
 
 
 class ScanFiles(Dataset):

@@ -263,6 +263,7 @@ def test_a_named_pipe_is_read_as_it_comes(tmp_path):
     a, b = np.load(tmp_path / "file" / "scan.npz"), np.load(tmp_path / "pipe" / "scan.npz")
     for k in ("labels", "centroids", "boxes", "raw_points"):
         np.testing.assert_array_equal(a[k], b[k])
+    assert open_input(str(tmp_path)).frames == ["pipe", "scan"]   # a pipe in a folder of scans is one of them
     _feed(fifo, b"\0" * 20)
     code, _, err = delis("segment", fifo)
     assert code != 0 and f"{fifo}: size 20 bytes is not a multiple of 16" in err and "Traceback" not in err
