@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from . import _lib as L
-from .heldout_tracking import naming_table, sequence_naming
 from .data import LOCKED_DRIVES, cache_dir, clusters_dir, data_root, locked_folds, real_scans
+from .heldout_tracking import naming_table, sequence_naming
 from .metrics import evaluate, headline_summary, summary_row
 from .prepare import load_prepared, prepare_sim, simulator_key, stage_key
 from .recipe import EvalRecipe

@@ -108,10 +108,10 @@ def evidence(frames: list[dict], tau: float = 0.9) -> dict:
     """Why track rules trade found objects for false alarms. Of the tracks that hold a found labelled
     object: how many have a view named Misc with probability >= ``tau`` that is denser than every
     view that named the object's class so, and how many also hold a background view (the track
-    went from the object to something else, and takes its name along). Of the background tracks (no found object; a view in the
-    camera's view within 40 m, as the false alarms count): how many have such a view named Car,
-    Pedestrian or Cyclist with probability >= ``tau`` anywhere (a name such a track keeps when it
-    comes into the counted region)."""
+    went from the object to something else, and takes its name along). Of the background tracks
+    (no found object; a view in the camera's view within 40 m, as the false alarms count): how many
+    have a view named Car, Pedestrian or Cyclist with probability >= ``tau`` anywhere (a name such
+    a track keeps when it comes into the counted region)."""
     names = frames[0]["class_names"] if frames else []
     misc = names.index("Misc") if names else 0
     obj: dict[int, str] = {}
