@@ -49,11 +49,12 @@ def frame_number(item, position: int) -> int:
 @click.option("--offline", is_flag=True,
               help="Name each track from all of its scans (the outputs are written when its sequence "
                    "ends); without it, from its scans so far, as a car driving would.")
-@click.option("--odometry", type=click.Choice(["auto", "oxts", "kiss-icp", "none"]), default="auto",
+@click.option("--odometry", type=click.Choice(["auto", "oxts", "clusters", "kiss-icp", "none"]), default="auto",
               show_default=True,
-              help="Ego motion: auto = the drive's oxts where it has them, else the sensor frame; kiss-icp "
-                   "estimates it from the scans (pip install 'delis[odometry]'; slower than 10 Hz); none = "
-                   "track in the sensor frame.")
+              help="Ego motion: auto = the drive's oxts where it has them, else clusters: each scan's small "
+                   "compact clusters (poles, trunks) aligned with the last scan's, under a millisecond; "
+                   "kiss-icp estimates it from the points (pip install 'delis[odometry]'; slower than 10 Hz); "
+                   "none = track in the sensor frame.")
 @click.option("--shape-file", type=click.Path(exists=True, dir_okay=False), default=None,
               help="A shape model file to use instead of the bundled one (e.g. trees trained without the "
                    "drive being evaluated: scripts/bench/train_shape_heldout.py).")
@@ -90,7 +91,7 @@ def command(inputs, out, jsonl, mcap_path, offline, odometry, shape_file, topic,
     from ..io.tracking import write_tracking
     from ..io.writers import check_writable, write_classified, write_jsonl
     from ..track import SequenceTracker, rename
-    from ..track.ego import KissOdometry, oxts_poses
+    from ..track.ego import EgoMotion
     from .run import check_model_path
 
     check_model_path(model_path)
@@ -139,15 +140,9 @@ def command(inputs, out, jsonl, mcap_path, offline, odometry, shape_file, topic,
             finish_sequence()
             ds = item[0]
             state.update(key=key, tracker=SequenceTracker(), written=[], position=0, calib=None,
-                         poses=None if odometry in ("none", "kiss-icp") else oxts_poses(ds),
-                         kiss=KissOdometry() if odometry == "kiss-icp" else None)
-            if odometry == "oxts" and state["poses"] is None:
-                raise ConfigError(f"--odometry oxts: {ds.root} has no oxts poses")
+                         ego=EgoMotion(odometry, ds))
         ds, i = item
-        if state["kiss"] is not None:
-            pose = state["kiss"](load_scan(item).points)
-        else:
-            pose = state["poses"](i) if state["poses"] is not None else None
+        pose = state["ego"](i, segs, lambda: load_scan(item).points)
         segs2 = state["tracker"].add(segs, pose, frame_number(item, state["position"]))
         state["position"] += 1
         if segs2.calib is not None:

@@ -142,10 +142,12 @@ def sequence_label(source: str) -> str:
 
 def motion_label(source: str, odometry: str = "auto") -> str:
     """Where ``delis track --odometry ODOMETRY`` takes the ego motion of ``source`` from (the shared
-    raw drive has oxts, its tracking sequences none)."""
+    raw drive has oxts, its tracking sequences none, so ``auto`` takes the clusters' odometry)."""
+    if odometry == "none":
+        return "sensor frame"
     if odometry != "auto":
         return odometry
-    return "sensor frame" if "#" in source else "oxts"
+    return "clusters" if "#" in source else "oxts"
 
 
 NAMINGS = ("single", "online", "offline")

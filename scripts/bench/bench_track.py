@@ -33,7 +33,7 @@ SHARED = data_root()  # $DELIS_DATA, else ../shared/kitti beside the repository
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("inputs", nargs="*")
-    ap.add_argument("--odometry", choices=["auto", "none", "kiss-icp"], default="auto")
+    ap.add_argument("--odometry", choices=["auto", "clusters", "none", "kiss-icp"], default="auto")
     ap.add_argument("--max-scans", type=int, default=0, help="at most this many scans per input (0 = all)")
     add_cpu_option(ap)
     a = ap.parse_args(argv)
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     from delis.io.tracking import frame_number, write_tracking
     from delis.io.writers import write_classified
     from delis.track import SequenceTracker
-    from delis.track.ego import KissOdometry, oxts_poses
+    from delis.track.ego import EgoMotion
 
     inputs = a.inputs or [str(SHARED / "tracking" / "training" / "velodyne" / "0000"),
                           str(SHARED / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync")]
@@ -58,10 +58,9 @@ def main(argv=None) -> int:
         ds = open_input(spec)
         ds.read_labels = False
         n = len(ds) if a.max_scans <= 0 else min(a.max_scans, len(ds))
-        poses = None if a.odometry in ("none", "kiss-icp") else oxts_poses(ds)
         for _rep in range(2):                     # the first pass warms up
             st = SequenceTracker()
-            kiss = KissOdometry() if a.odometry == "kiss-icp" else None
+            ego = EgoMotion(a.odometry, ds)
             total, track = [], []
             with tempfile.TemporaryDirectory() as out:
                 for i in range(n):
@@ -69,7 +68,7 @@ def main(argv=None) -> int:
                     scan = ds[i]
                     segs = det.detect(scan)
                     t1 = time.perf_counter()
-                    pose = kiss(scan.points) if kiss is not None else (poses(i) if poses is not None else None)
+                    pose = ego(i, segs, lambda s=scan: s.points)
                     segs = st.add(segs, pose, frame_number(ds, i, i))
                     t2 = time.perf_counter()
                     write_classified(segs, out)
@@ -79,8 +78,7 @@ def main(argv=None) -> int:
                     track.append(t2 - t1)
         med = statistics.median(total)
         p90 = sorted(total)[int(0.9 * (len(total) - 1))]
-        rows.append((spec, n, "oxts" if poses is not None else a.odometry if a.odometry != "auto" else "none",
-                     med, p90, statistics.median(track)))
+        rows.append((spec, n, ego.kind, med, p90, statistics.median(track)))
     print("| input | scans | ego motion | median ms | p90 ms | Hz (median) | tracking step ms |")
     print("|---|---:|---|---:|---:|---:|---:|")
     for spec, n, ego, med, p90, tr in rows:

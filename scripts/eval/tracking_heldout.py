@@ -62,8 +62,10 @@ def main(argv=None) -> int:
             checks.append(f"| {m.fold} | {m.pointnet_diff:.2g} | {m.trees_diff:.2g} |")
             for src in inputs:
                 runs = [("auto", False), ("auto", True)]
-                if kiss and "#" in src:
-                    runs.append(("kiss-icp", False))
+                if "#" in src:   # no oxts: auto is the clusters' odometry; also the sensor frame and KISS-ICP
+                    runs.append(("none", False))
+                    if kiss:
+                        runs.append(("kiss-icp", False))
                 for odo, offline in runs:
                     out = work / f"{len(seconds)}"
                     s = track(m, src, out, offline, odo)

@@ -488,7 +488,7 @@ def test_held_out_tracking_finds_every_sequence_and_scores_a_track_run(tmp_path)
     assert fn["scans"] == len(list((tmp_path / "out").glob("*.npz"))) and fn["objects"] > 0
     assert 0 <= fn["single"] <= fn["found"] <= fn["objects"] and rep["mot"]["centre_2m"]
     name = f"{sequence_label(short)} ({motion_label(short)})"
-    assert name == f"tracking {short.rsplit('#', 1)[1]} (sensor frame)"
+    assert name == f"tracking {short.rsplit('#', 1)[1]} (clusters)"
     head, _, row = naming_table([(name, m, fn)])
     assert head.count("|") == row.count("|") and row.startswith(f"| {name} | 0.5 / 0.5, 1 | {fn['scans']} | {fn['objects']} |")
     with pytest.raises(Exception, match="delis track failed"):

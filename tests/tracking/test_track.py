@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import KITTI, delis, need
+from conftest import KITTI, RAW_DRIVE, delis, need
 
 TRACKING = KITTI / "tracking" / "training"
 
@@ -258,6 +258,12 @@ def test_delis_track_and_eval_end_to_end(tmp_path):
     z = np.load(out / "0006_000002.npz")
     assert {"track_ids", "single_class_ids", "single_scores", "class_ids"} <= set(z.files)
     assert len(z["track_ids"]) == len(z["n_points"])
+    # no oxts: the poses come from the clusters (the first scan's frame is the world; the car of
+    # 0006 stands nearly still); --odometry none: no pose, the sensor frame
+    assert np.allclose(np.load(out / "0006_000000.npz")["pose"], np.eye(4)) and np.abs(z["pose"][:2, 3]).max() < 1
+    rc, _, err = delis("track", root, "--out", tmp_path / "none", "--no-jsonl", "--odometry", "none")
+    assert rc == 0, err
+    assert "pose" not in np.load(tmp_path / "none" / "0006_000002.npz").files
     lines = (out / "kitti_tracking" / "0006.txt").read_text().splitlines()
     assert lines and all(len(l.split()) == 18 for l in lines)
     assert {int(l.split()[0]) for l in lines} <= {0, 1, 2, 3}
@@ -319,3 +325,83 @@ def test_delis_view_draws_the_tracks(tmp_path):
     rc, _, err = delis("view", out, "--out", tmp_path / "pics")
     assert rc == 0, err
     assert sorted(p.name for p in (tmp_path / "pics").iterdir()) == [f"0006_{i:06d}.png" for i in range(3)]
+
+
+# --- ego motion from the clusters -----------------------------------------------------------------
+
+def _landmark_scans(poses, rng):
+    """Segments-like scans of 40 poles fixed in the world and 3 cars that drive, seen from ``poses``
+    ((3, 3) world <- sensor in the plane), with 2 cm of noise on each centre."""
+    from types import SimpleNamespace
+
+    poles = rng.uniform([-30, -30], [60, 30], (40, 2))
+    out = []
+    for k, T in enumerate(poses):
+        cars = np.array([[5.0 + 1.2 * k, 4.0], [20.0 - 0.8 * k, -3.5], [8.0 + 1.5 * k, -6.0]])
+        world = np.vstack([poles, cars])
+        inv = np.linalg.inv(T)
+        local = world @ inv[:2, :2].T + inv[:2, 2] + rng.normal(0, 0.02, world.shape)
+        n = len(local)
+        boxes = np.zeros((n, 7))
+        boxes[:, :2] = local
+        boxes[:, 3:5] = [0.3, 0.3]
+        boxes[-3:, 3:5] = [1.9, 1.7]     # the cars: small enough to count, and they move
+        out.append(SimpleNamespace(centroids=np.column_stack([local, np.zeros(n)]), fitted_boxes=boxes, boxes=boxes,
+                                   n_points=np.full(n, 30)))
+    return out
+
+
+def test_cluster_odometry_follows_a_turning_car_past_moving_ones():
+    from delis.track.ego import ClusterOdometry, _se2
+
+    rng = np.random.default_rng(3)
+    poses, T = [], np.eye(3)
+    for k in range(40):   # 10 m/s, turning 15 degrees a second from the 10th scan on
+        poses.append(T)
+        T = T @ _se2(np.radians(1.5) if k >= 10 else 0.0, (1.0, 0.0))
+    odo = ClusterOdometry()
+    est = [odo(s) for s in _landmark_scans(poses, rng)]
+    for k in range(1, len(poses)):
+        true = np.linalg.inv(poses[k - 1]) @ poses[k]
+        e = est[k - 1][[0, 1, 3]][:, [0, 1, 3]]
+        f = est[k][[0, 1, 3]][:, [0, 1, 3]]
+        err = np.linalg.inv(true) @ np.linalg.inv(e) @ f
+        assert np.hypot(err[0, 2], err[1, 2]) < 0.03 and abs(np.degrees(np.arctan2(err[1, 0], err[0, 0]))) < 0.2, k
+
+
+def test_cluster_odometry_holds_the_prediction_without_landmarks():
+    from types import SimpleNamespace
+
+    from delis.track.ego import ClusterOdometry, _se2
+
+    rng = np.random.default_rng(4)
+    poses = [_se2(0.0, (1.0 * k, 0.0)) for k in range(3)]
+    odo = ClusterOdometry()
+    est = [odo(s) for s in _landmark_scans(poses, rng)]
+    empty = SimpleNamespace(centroids=np.zeros((0, 3)), fitted_boxes=np.zeros((0, 7)), boxes=np.zeros((0, 7)),
+                            n_points=np.zeros(0, int))
+    nxt = odo(empty)     # no landmark: the last motion goes on
+    np.testing.assert_allclose(nxt, est[-1] @ np.linalg.inv(est[-2]) @ est[-1], atol=1e-9)
+    assert abs(nxt[0, 3] - 3.0) < 0.05
+
+
+@pytest.mark.realdata
+def test_cluster_odometry_agrees_with_the_oxts_of_a_raw_drive():
+    """Raw drive 0001 (the car drives 1 m a scan): docs/results/odometry.md has the figures."""
+    need(RAW_DRIVE)
+    from delis.io.readers import open_input
+    from delis.pipeline import PipelineConfig, segment_scan
+    from delis.track.ego import ClusterOdometry, oxts_poses
+
+    ds = open_input(str(RAW_DRIVE))
+    pose = oxts_poses(ds)
+    odo = ClusterOdometry()
+    n = min(len(ds), 30)
+    est = [odo(segment_scan(ds[i], PipelineConfig())) for i in range(n)]
+    truth = [pose(i) for i in range(n)]
+    errs = []
+    for k in range(1, n):
+        d_true = np.linalg.inv(truth[k - 1]) @ truth[k]
+        d_est = np.linalg.inv(est[k - 1]) @ est[k]
+        errs.append(np.hypot(*(d_true[:2, 3] - d_est[:2, 3])))
+    assert np.mean(errs) < 0.10, np.mean(errs)
