@@ -11,7 +11,7 @@ Where it comes from, in order (``--odometry auto``):
 ``--odometry none`` tracks in the sensor frame (no pose): the tracker then follows relative motion,
 which a constant-velocity model handles while the ego car drives straight, and headings are not
 taken from motion. ``--odometry kiss-icp`` estimates the poses from the points with KISS-ICP (``pip
-install 'delis[odometry]'``), more closely over long drives but at 0.12-0.38 s a scan on one core,
+install 'delis[odometry]'``), more closely over long drives but at 0.08-0.38 s a scan on one core,
 which alone breaks the 10 Hz budget (docs/results/tracking.md, docs/results/odometry.md).
 """
 
