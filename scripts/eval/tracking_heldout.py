@@ -5,8 +5,9 @@
 For each fold of scripts/eval/eval_real.py that holds a sequence (raw drive 0001, tracking 0000 and
 0006), that fold's PointNet and trees are trained again as eval_real trains them (checked against
 its cached predictions), with the PointNet weight and Misc prior its rules chose for the fold on the
-other folds, and `delis track` runs on every scan of the sequence with them, online and --offline
-(and with --odometry kiss-icp where the sequence has no oxts and kiss-icp is installed). The figures
+other folds, and `delis track` runs on every scan of the sequence with them, online and --offline,
+with --odometry auto (oxts, else the clusters' odometry); where the sequence has no oxts also with
+--odometry none (the sensor frame) and kiss-icp (where it is installed). The figures
 are `delis eval`'s: found and named per view with the three namings, false alarms per scan, and
 TrackEval's HOTA, MOTA and IDF1 per class.
 """
@@ -83,7 +84,8 @@ def main(argv=None) -> int:
         "Every scan of each labelled sequence, tracked by `delis track` with the models of its own fold of "
         "`scripts/eval/eval_real.py` (trained on the other folds, as that script trains them) and the PointNet "
         "weight and Misc prior that its rules chose for the fold on the other folds; scored as `delis eval` scores "
-        "a tracking run. Objects of >= 20 points within 40 m in the camera's view; found: the best cluster's "
+        "a tracking run. The ego motion in brackets: the raw drive's oxts; for the tracking sequences, which have "
+        "none, `--odometry auto`'s clusters, the sensor frame (`--odometry none`) and KISS-ICP. Objects of >= 20 points within 40 m in the camera's view; found: the best cluster's "
         "point IoU >= 0.5; named: that cluster has the object's class (single scan, the track online, the track "
         "offline: one online run gives all three). False alarms: background clusters in the camera's view within "
         "40 m named Car, Pedestrian or Cyclist. Nothing in the tracker or the naming rule was chosen on these "
