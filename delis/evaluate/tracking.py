@@ -25,7 +25,8 @@ its DontCare and neighbouring classes, predictions on an ignored object are drop
 false positives, and ignored objects are not counted as misses: Van (for Car), Person_sitting (for
 Pedestrian), objects with fewer than 20 points or beyond 40 m (the found-and-named region).
 Predictions whose box centre lies outside the camera's view, beyond 40 m or in a DontCare box (KITTI
-tracking labels have them; tracklets do not) are left out too.
+tracking labels have them; tracklets do not) are left out too, unless they match a counted object
+(a car at the image's edge is labelled, its centre outside the image).
 """
 
 from __future__ import annotations
@@ -182,19 +183,23 @@ def sequence_data(frames: list[dict], preds: dict[int, list], numbers: list[int]
         p = [r for r in preds.get(num, []) if r[1] == cls]
         pb = np.array([r[2] for r in p], np.float64).reshape(-1, 7)
         pid = np.array([r[0] for r in p], np.int64)
-        if len(pb) and f["calib"] is not None:
-            keep = in_camera_view(pb[:, :3], f["calib"]) & (np.hypot(pb[:, 0], pb[:, 1]) < MAX_RANGE)
-            keep &= ~in_dontcare(pb[:, :3], f["calib"], f["objects_all"])
-            pb, pid = pb[keep], pid[keep]
         # predictions on ignored objects are dropped (matched first to the real ones, as TrackEval's
-        # KITTI preprocessing does)
+        # KITTI preprocessing does); so are those outside the labelled region (the camera's view,
+        # 40 m, not a DontCare box) unless they match a counted object: a car at the image's edge
+        # is labelled with its centre outside the image, and its track is right, not a miss
         both = np.flatnonzero(valid | ignore)
         s_all = similarity(boxes[both], pb, kind)
         drop = np.zeros(len(pb), bool)
+        counted = np.zeros(len(pb), bool)
         if s_all.size:
             r_, c_ = linear_sum_assignment(-s_all)
             m = s_all[r_, c_] >= 0.5
             drop[c_[m & ignore[both][r_]]] = True
+            counted[c_[m & ~ignore[both][r_]]] = True
+        if len(pb) and f["calib"] is not None:
+            inside = in_camera_view(pb[:, :3], f["calib"]) & (np.hypot(pb[:, 0], pb[:, 1]) < MAX_RANGE)
+            inside &= ~in_dontcare(pb[:, :3], f["calib"], f["objects_all"])
+            drop |= ~inside & ~counted
         pb, pid = pb[~drop], pid[~drop]
         g = np.flatnonzero(valid)
         gt_ids.append(np.asarray(ids)[g])

@@ -211,6 +211,26 @@ def test_written_tracking_file_is_read_by_trackeval(tmp_path):
     assert np.mean(car["HOTA"]["HOTA"]) == pytest.approx(1.0)
 
 
+def test_a_track_of_a_labelled_car_at_the_image_s_edge_counts_and_one_outside_the_labels_does_not():
+    """A car at the image's edge is labelled with its box centre outside the image. Its track used
+    to be dropped with every prediction outside the camera's view, so the labelled car was a miss.
+    A prediction that matches no counted object is still left out there (no labels to count it)."""
+    from delis.evaluate.tracking import sequence_data
+    from delis.simulate.writer import kitti_calib
+    from delis.calib import in_camera_view
+
+    calib = kitti_calib()
+    edge = np.array([[9.0, 9.5, -0.9, 4.0, 1.7, 1.5, 0.0]])          # 46.5 deg off the axis: outside the image
+    assert not in_camera_view(edge[:, :3], calib)[0]
+    behind = np.array([-12.0, 0.0, -0.9, 4.0, 1.7, 1.5, 0.0])        # nothing labelled there
+    frame = {"gt_types": ["Car"], "gt_boxes": edge, "gt_ids": np.array([7]), "gt_n_points": np.array([200]),
+             "calib": calib, "objects_all": []}
+    preds = {0: [(1, "Car", edge[0] + [0.3, 0, 0, 0, 0, 0, 0]), (2, "Car", behind)]}
+    d = sequence_data([frame], preds, [0], "Car", "centre_2m")
+    assert d["num_gt_dets"] == 1 and d["num_tracker_dets"] == 1      # the car's track in, the one behind out
+    assert d["similarity_scores"][0][0, 0] > 0.9
+
+
 def test_mot_metrics_count_a_switch_and_a_miss():
     pytest.importorskip("trackeval")
     from delis.evaluate.tracking import mot_metrics
