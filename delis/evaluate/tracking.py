@@ -317,8 +317,21 @@ def evaluate_tracking(gt_inputs, pred_dir: str, progress: bool = False) -> dict:
     return report
 
 
-def _pct(a, n) -> str:
+def percent(a, n) -> str:
+    """``a`` of ``n`` as a per cent with one decimal, ``-`` when ``n`` is 0."""
     return f"{100.0 * a / n:.1f}" if n else "-"
+
+
+def naming_cells(d: dict) -> str:
+    """Found and named (:func:`found_and_named`'s dict, or one class's) as table cells: views,
+    found, named by the scan alone, by the track online, by the track offline (per cent)."""
+    return " | ".join([str(d["objects"])] + [percent(d[k], d["objects"]) for k in ("found", *NAMINGS)])
+
+
+def false_alarm_cells(fn: dict) -> str:
+    """False alarms per scan (:func:`found_and_named`'s dict) as table cells, one per naming."""
+    s = max(fn["scans"], 1)
+    return " | ".join(f"{fn['false_alarms'][n] / s:.2f}" for n in NAMINGS)
 
 
 def mot_cells(m: dict, counts: bool = True) -> str:
@@ -345,14 +358,8 @@ def format_tracking(report: dict) -> str:
                   "| class | views | found | named (single scan) | named (track, online) | named (track, offline) |",
                   "|---|---:|---:|---:|---:|---:|"]
         rows = [(c, fn["per_class"][c]) for c in CLASSES if c in fn["per_class"]] + [("All", fn)]
-        for c, d in rows:
-            lines.append(f"| {c} | {d['objects']} | {_pct(d['found'], d['objects'])} | "
-                         f"{_pct(d['single'], d['objects'])} | {_pct(d['online'], d['objects'])} | "
-                         f"{_pct(d['offline'], d['objects'])} |")
-        fa = fn["false_alarms"]
-        s = max(fn["scans"], 1)
-        lines.append(f"| false alarms per scan | | | {fa['single'] / s:.2f} | {fa['online'] / s:.2f} | "
-                     f"{fa['offline'] / s:.2f} |")
+        lines += [f"| {c} | {naming_cells(d)} |" for c, d in rows]
+        lines.append(f"| false alarms per scan | | | {false_alarm_cells(fn)} |")
         for kind, per in rep.get("mot", {}).items():
             lines += ["", f"MOT ({'BEV IoU >= 0.5' if kind == 'bev_iou' else 'centre within 2 m'}; TrackEval)",
                       "| class | HOTA | DetA | AssA | MOTA | IDF1 | ID switches | per track | Frag | GT tracks | "

@@ -56,7 +56,7 @@ _WHERE = {
     # tracking
     "Tracker": "delis.track.tracker", "oxts_poses": "delis.track.ego", "world_xy": "delis.track.ego",
     "evaluate_tracking": "delis.evaluate.tracking",
-    "mot_cells": "delis.evaluate.tracking",
+    "mot_cells": "delis.evaluate.tracking", "naming_cells": "delis.evaluate.tracking",
     # simulation
     "simulate": "delis.simulate.writer",
 }

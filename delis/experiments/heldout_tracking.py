@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..evaluate.tracking import false_alarm_cells, naming_cells
 from . import _lib as L
 from .data import Layout, data_root
 from .folds import kept_out
@@ -150,13 +151,6 @@ def motion_label(source: str, odometry: str = "auto") -> str:
     return "clusters" if "#" in source else "oxts"
 
 
-NAMINGS = ("single", "online", "offline")
-
-
-def _pct(a: int, n: int) -> str:
-    return f"{100.0 * a / n:.1f}" if n else "-"
-
-
 def naming_table(rows) -> list[str]:
     """Markdown lines: per sequence, views found and named with single-scan, online and offline track
     naming, and false alarms per scan for each; ``rows``: (name, FoldModels, found_named) with
@@ -164,11 +158,8 @@ def naming_table(rows) -> list[str]:
     out = ["| sequence (ego motion) | fold's weights, prior | scans | views | found | named: single scan | online track "
            "| offline track | false alarms / scan: single | online | offline |", "|---|---|" + "---:|" * 9]
     for name, m, fn in rows:
-        s = max(fn["scans"], 1)
-        fa = fn["false_alarms"]
-        out.append(f"| {name} | {m.weights[0]:g} / {m.weights[1]:g}, {m.prior:g} | {fn['scans']} | {fn['objects']} | "
-                   f"{_pct(fn['found'], fn['objects'])} | " + " | ".join(_pct(fn[n], fn["objects"]) for n in NAMINGS)
-                   + " | " + " | ".join(f"{fa[n] / s:.2f}" for n in NAMINGS) + " |")
+        out.append(f"| {name} | {m.weights[0]:g} / {m.weights[1]:g}, {m.prior:g} | {fn['scans']} | "
+                   f"{naming_cells(fn)} | {false_alarm_cells(fn)} |")
     return out
 
 

@@ -22,22 +22,16 @@ from pathlib import Path
 
 from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
-from delis.experiments.heldout_tracking import (NAMINGS, evaluate, motion_label, naming_table, sequence_label,
+from delis.experiments.heldout_tracking import (evaluate, motion_label, naming_table, sequence_label,
                                                  sequence_models, track)
 
 MATCHING = {"centre_2m": "centre 2 m", "bev_iou": "BEV IoU 0.5"}
 
 
-def pct(a: int, n: int) -> str:
-    return f"{100.0 * a / n:.1f}" if n else "-"
-
-
 def class_rows(rows) -> list[str]:
     out = ["| sequence | class | views | found | single | online | offline |", "|---|---|" + "---:|" * 5]
     for name, _, rep in rows:
-        for c, d in rep["found_named"]["per_class"].items():
-            out.append(f"| {name} | {c} | {d['objects']} | {pct(d['found'], d['objects'])} | "
-                       + " | ".join(pct(d[n], d["objects"]) for n in NAMINGS) + " |")
+        out += [f"| {name} | {c} | {L.naming_cells(d)} |" for c, d in rep["found_named"]["per_class"].items()]
     return out
 
 
