@@ -142,13 +142,13 @@ def sequence_label(source: str) -> str:
 
 
 def motion_label(source: str, odometry: str = "auto") -> str:
-    """Where ``delis track --odometry ODOMETRY`` takes the ego motion of ``source`` from (the shared
-    raw drive has oxts, its tracking sequences none, so ``auto`` takes the clusters' odometry)."""
-    if odometry == "none":
-        return "sensor frame"
-    if odometry != "auto":
-        return odometry
-    return "clusters" if "#" in source else "oxts"
+    """Where ``delis track --odometry ODOMETRY`` takes the ego motion of ``source`` from, as the
+    command decides it (:func:`delis.track.ego.ego_source`)."""
+    from ..io.readers import open_input
+    from ..track.ego import ego_source
+
+    kind, _ = ego_source(odometry, open_input(source))
+    return "sensor frame" if kind == "none" else kind
 
 
 def naming_table(rows) -> list[str]:

@@ -153,20 +153,27 @@ class ClusterOdometry:
         return pose
 
 
+def ego_source(mode: str, ds) -> tuple[str, Callable[[int], np.ndarray] | None]:
+    """(kind, the oxts poses or None) of ``--odometry MODE`` (:data:`ODOMETRY`) on a dataset: ``auto``
+    is ``oxts`` where the dataset has them, else ``clusters``; the others are themselves
+    (``none``: the sensor frame)."""
+    if mode not in ODOMETRY:
+        raise ConfigError(f"--odometry must be one of {', '.join(ODOMETRY)}, not {mode!r}")
+    oxts = oxts_poses(ds) if mode in ("auto", "oxts") else None
+    if mode == "oxts" and oxts is None:
+        raise ConfigError(f"--odometry oxts: {getattr(ds, 'root', ds)} has no oxts poses")
+    return ("oxts" if oxts is not None else "clusters" if mode == "auto" else mode), oxts
+
+
 class EgoMotion:
-    """The poses of one sequence's scans, by ``--odometry MODE`` (:data:`ODOMETRY`): ``auto`` takes
-    the dataset's oxts where it has them, else :class:`ClusterOdometry`; ``kind`` says which
-    (``oxts``, ``clusters``, ``kiss-icp`` or ``none``: the sensor frame). Call it once per scan, in
+    """The poses of one sequence's scans, by ``--odometry MODE`` (:func:`ego_source`): the dataset's
+    oxts, :class:`ClusterOdometry`, :class:`KissOdometry` or none (the sensor frame); ``kind`` says
+    which. Call it once per scan, in
     time order, with the scan's index, its segments and a function that reads its points (only
     KISS-ICP reads them)."""
 
     def __init__(self, mode: str, ds):
-        if mode not in ODOMETRY:
-            raise ConfigError(f"--odometry must be one of {', '.join(ODOMETRY)}, not {mode!r}")
-        self._oxts = oxts_poses(ds) if mode in ("auto", "oxts") else None
-        if mode == "oxts" and self._oxts is None:
-            raise ConfigError(f"--odometry oxts: {getattr(ds, 'root', ds)} has no oxts poses")
-        self.kind = "oxts" if self._oxts is not None else ("clusters" if mode == "auto" else mode)
+        self.kind, self._oxts = ego_source(mode, ds)
         self._estimate = (KissOdometry() if self.kind == "kiss-icp" else
                           ClusterOdometry() if self.kind == "clusters" else None)
 
