@@ -64,13 +64,13 @@ def update(X: np.ndarray, P: np.ndarray, Z: np.ndarray, meas_std: np.ndarray) ->
 
 
 def gated_pairs(X: np.ndarray, P: np.ndarray, Z: np.ndarray, meas_std: np.ndarray, max_distance: float,
-                gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The (track, measurement) pairs within ``max_distance`` metres and within the Mahalanobis
-    ``gate`` (squared): (rows, cols, squared Mahalanobis distances, their costs). The cost is the
-    pair's negative log-likelihood up to a constant, ``d2 + log det S``: the squared distance alone
-    favours the most uncertain tracks (a track born a scan ago, its velocity unknown, takes a car
-    from the track that has followed it for seconds). Only the pairs near enough in metres get the
-    Mahalanobis distance, so a scan of 150 clusters against 400 tracks stays cheap."""
+    ``gate`` (squared): (rows, cols, their costs). The cost is the pair's negative log-likelihood up
+    to a constant, ``d2 + log det S``: the squared distance alone favours the most uncertain tracks
+    (a track born a scan ago, its velocity unknown, takes a car from the track that has followed it
+    for seconds). Only the pairs near enough in metres get the Mahalanobis distance, so a scan of 150
+    clusters against 400 tracks stays cheap."""
     d = Z[None, :, :] - X[:, None, :2]                                   # (T, M, 2)
     ti, mi = np.nonzero((d[..., 0] ** 2 + d[..., 1] ** 2) <= max_distance ** 2)
     r2 = np.broadcast_to(np.asarray(meas_std, np.float64) ** 2, (len(Z),))[mi]
@@ -79,4 +79,4 @@ def gated_pairs(X: np.ndarray, P: np.ndarray, Z: np.ndarray, meas_std: np.ndarra
     det = a * c - b * b
     d2 = (c * dx * dx - 2 * b * dx * dy + a * dy * dy) / det
     ok = d2 <= gate
-    return ti[ok], mi[ok], d2[ok], d2[ok] + np.log(det[ok])
+    return ti[ok], mi[ok], d2[ok] + np.log(det[ok])

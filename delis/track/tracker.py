@@ -131,7 +131,7 @@ class Tracker:
         if len(self) and K:
             from scipy.optimize import linear_sum_assignment
 
-            ti, mi, _, nll = kalman.gated_pairs(self.X, self.P, Z, r, cfg.max_distance, cfg.gate)
+            ti, mi, nll = kalman.gated_pairs(self.X, self.P, Z, r, cfg.max_distance, cfg.gate)
             if len(ti):
                 ur, ir = np.unique(ti, return_inverse=True)
                 uc, ic = np.unique(mi, return_inverse=True)
