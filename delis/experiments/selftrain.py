@@ -249,7 +249,6 @@ def run_track_selftrain_lodo(real, seqs: dict[str, list], fr, seed: int, stage: 
                      seqs={k: len(v) for k, v in sorted(seqs.items())})
     views: list[tuple] = []   # made on the first fold that is not cached
 
-
     def fit(group):
         t = time.time()
         held, X, y, w, teacher = _teacher(real, group, fr, seed, extra)
