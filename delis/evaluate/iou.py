@@ -175,3 +175,50 @@ def iou3d(a: np.ndarray, b: np.ndarray, criterion: int = -1) -> np.ndarray:
 def velo_bev(boxes: np.ndarray) -> np.ndarray:
     """(M, 7) Velodyne boxes -> (M, 5) BEV boxes ``x y l w yaw``."""
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 7)[:, [0, 1, 3, 4, 6]]
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` to segments ``a``-``b``, all (..., 2), broadcast."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def bev_gap_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The gap between BEV box pairs, metres: the shortest distance between the two rectangles, 0 where
+    they touch or overlap. a, b: (P, 5) ``x y l w yaw``. Returns (P,)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 5)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 5)
+    if len(a) != len(b):
+        raise ValueError(f"pair arrays differ in length: {len(a)} and {len(b)}")
+    if len(a) == 0:
+        return np.zeros(0)
+    A, B = bev_corners(a), bev_corners(b)   # (P, 4, 2)
+
+    def corner_to_edges(X, Y):   # (P,): the nearest of X's corners to Y's edges
+        p = X[:, :, None, :]
+        return _point_segment_distance(p, Y[:, None, :, :], np.roll(Y, -1, axis=1)[:, None, :, :]).min(axis=(1, 2))
+
+    def contains(X, Y):   # (P,): some corner of Y inside rectangle X (counter-clockwise corners)
+        edges = np.roll(X, -1, axis=1) - X
+        rel = Y[:, :, None, :] - X[:, None, :, :]
+        return (_cross(edges[:, None, :, :], rel) >= 0).all(axis=2).any(axis=1)
+
+    gap = np.minimum(corner_to_edges(A, B), corner_to_edges(B, A))
+    overlap = (bev_intersection_pairs(a, b) > 0) | contains(A, B) | contains(B, A)
+    return np.where(overlap, 0.0, gap)
+
+
+def nearest_gaps(boxes: np.ndarray) -> np.ndarray:
+    """(K,) each BEV box's gap (:func:`bev_gap_pairs`) to the nearest other box of ``boxes`` (K, 5);
+    ``inf`` where it is alone."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+    K = len(b)
+    out = np.full(K, np.inf)
+    if K < 2:
+        return out
+    i, j = np.triu_indices(K, 1)
+    g = bev_gap_pairs(b[i], b[j])
+    np.minimum.at(out, i, g)
+    np.minimum.at(out, j, g)
+    return out

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from delis.evaluate.iou import (bev_corners, bev_intersection_pairs, bev_iou, bev_iou_pairs,
-                                image_iou, iou3d, iou3d_pairs)
+from delis.evaluate.iou import (bev_corners, bev_gap_pairs, bev_intersection_pairs, bev_iou, bev_iou_pairs,
+                                image_iou, iou3d, iou3d_pairs, nearest_gaps)
 
 
 def _clip_reference(subject, clip):
@@ -111,3 +111,43 @@ def test_image_iou():
     assert image_iou([[0, 0, 10, 10]], [[5, 0, 15, 10]])[0, 0] == pytest.approx(1 / 3)
     assert image_iou([[0, 0, 10, 10]], [[5, 0, 15, 10]], criterion=0)[0, 0] == pytest.approx(0.5)
     assert image_iou([[0, 0, 10, 10]], [[10, 0, 15, 10]])[0, 0] == 0.0
+
+
+def test_bev_gaps_hand_worked():
+    a = np.array([[0, 0, 2, 1, 0]] * 5, float)
+    b = np.array([
+        [3, 0, 2, 1, 0],                 # end to end, 1 m apart
+        [0, 2, 2, 1, 0],                 # side by side, 1 m apart
+        [0.5, 0, 1, 0.5, 0],             # inside: overlap
+        [2, 0, 2, 1, 0],                 # touching ends
+        [0, 0, 0.5, 0.5, 0.3],           # wholly inside, no edge crossing
+    ])
+    np.testing.assert_allclose(bev_gap_pairs(a, b), [1, 1, 0, 0, 0], atol=1e-12)
+    # a corner of a 45-degree box towards a side: the gap is from that corner to the side
+    c = np.array([[0, 3, 2 * math.sqrt(0.5), 2 * math.sqrt(0.5), math.pi / 4]])
+    np.testing.assert_allclose(bev_gap_pairs(a[:1], c), [3 - 1 - 0.5], atol=1e-12)
+    # symmetric, and the contained box either way round
+    np.testing.assert_allclose(bev_gap_pairs(b, a), bev_gap_pairs(a, b), atol=1e-12)
+
+
+def test_bev_gaps_against_sampled_edges():
+    rng = np.random.default_rng(3)
+    a = np.column_stack([rng.uniform(-3, 3, (200, 2)), rng.uniform(0.3, 4, (200, 2)), rng.uniform(-3, 3, 200)])
+    b = np.column_stack([rng.uniform(-3, 3, (200, 2)), rng.uniform(0.3, 4, (200, 2)), rng.uniform(-3, 3, 200)])
+    got = bev_gap_pairs(a, b)
+    t = np.linspace(0, 1, 401)[:, None]
+    for k in range(200):
+        A, B = bev_corners(a[k:k + 1])[0], bev_corners(b[k:k + 1])[0]
+        pa = np.concatenate([A[i] + t * (A[(i + 1) % 4] - A[i]) for i in range(4)])
+        pb = np.concatenate([B[i] + t * (B[(i + 1) % 4] - B[i]) for i in range(4)])
+        if bev_intersection_pairs(a[k:k + 1], b[k:k + 1])[0] > 0:
+            assert got[k] == 0
+        else:
+            sampled = np.linalg.norm(pa[:, None] - pb[None], axis=-1).min()
+            assert got[k] <= sampled + 1e-9 and got[k] >= sampled - 0.02
+
+
+def test_nearest_gaps():
+    boxes = np.array([[0, 0, 2, 1, 0], [3, 0, 2, 1, 0], [10, 0, 1, 1, 0]], float)
+    np.testing.assert_allclose(nearest_gaps(boxes), [1, 1, 5.5])
+    assert np.isinf(nearest_gaps(boxes[:1])).all() and nearest_gaps(np.zeros((0, 5))).shape == (0,)
