@@ -17,11 +17,36 @@ import warnings
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from . import _lib as L
 
 CLASSES = ("Car", "Pedestrian", "Cyclist")
 MAX_RANGE = 40.0
 MIN_POINTS = 20
+#: bands of an object's gap to the nearest other labelled object (BEV box to box), metres: under the
+#: first the two nearly touch; the graph's reach is some 0.3 m across near the sensor
+GAP_BANDS = (0.1, 0.3)
+
+
+def gap_band(gap: float) -> str:
+    """The name of ``gap``'s band of :data:`GAP_BANDS`: "< 0.1 m", "0.1-0.3 m", ">= 0.3 m"."""
+    lo, hi = GAP_BANDS
+    return f"< {lo:g} m" if gap < lo else f"{lo:g}-{hi:g} m" if gap < hi else f">= {hi:g} m"
+
+
+def object_gaps(objects) -> list[float]:
+    """Each object's gap (metres) to the nearest other labelled object of its scan (BEV boxes,
+    :func:`delis.evaluate.iou.nearest_gaps`; DontCare regions are not objects); ``objects`` from
+    :func:`delis.evaluate.segmentation.object_point_sets`."""
+    from ..evaluate.iou import nearest_gaps
+
+    real = [k for k, (t, _, _) in enumerate(objects) if t != "DontCare"]
+    gaps = np.full(len(objects), np.inf)
+    if real:
+        b = np.array([objects[k][2] for k in real], np.float64).reshape(-1, 7)
+        gaps[real] = nearest_gaps(b[:, [0, 1, 3, 4, 6]])
+    return gaps.tolist()
 
 
 def simulated(root: Path, profile: str, scenes: int, seed: int) -> Path:
@@ -52,6 +77,7 @@ def measure(folder: Path, detectors: dict, name: bool = True) -> dict:
         scan = ds[i]
         objects = L.object_point_sets(scan)
         sets = [s for _, s, _ in objects]
+        gaps = object_gaps(objects)
         for key, det in detectors.items():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")   # the MountingWarning of the odd scan
@@ -77,6 +103,9 @@ def measure(folder: Path, detectors: dict, name: bool = True) -> dict:
                 d["n"] += 1
                 d["found"] += r["status"] == "found"
                 d[r["status"]] += r["status"] != "found"   # merged, split, missed (match_objects)
+                band = gap_band(gaps[k])
+                d[f"n {band}"] += 1
+                d[f"found {band}"] += r["status"] == "found"
                 if named is not None:
                     m = named[k]
                     d["named"] += m["status"] == "matched" and m["pred"] == cls
@@ -121,13 +150,120 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def misses(results: dict) -> str:
-    """One line per profile: its defaults' misses by kind (merged, split, missed), all three classes."""
+def misses(results: dict, classes=CLASSES) -> str:
+    """One line per profile: its defaults' misses by kind (merged, split, missed) of ``classes``."""
     out = []
     for prof, res in results.items():
-        tot = {k: sum(res["own"][c].get(k, 0) for c in CLASSES) for k in ("merged", "split", "missed")}
+        tot = {k: sum(res["own"][c].get(k, 0) for c in classes) for k in ("merged", "split", "missed")}
         out.append(f"- {prof}: " + ", ".join(f"{k} {v}" for k, v in tot.items()))
     return "\n".join(out)
+
+
+def band_counts(per_profile, cls: str, band: str, key: str = "found") -> tuple[int, int]:
+    """(``key`` count, objects) of class ``cls`` in gap band ``band`` (:func:`gap_band`), summed
+    over ``per_profile`` (measure() dicts, or real_gap_counts() sources with ``key="n"``)."""
+    got = sum(d.get(cls, {}).get(f"{key} {band}", 0) for d in per_profile)
+    n = sum(d.get(cls, {}).get(f"n {band}", 0) for d in per_profile)
+    return got, n
+
+
+def reweighted(results: dict, real: dict, cls: str) -> str:
+    """"lo-hi" over the profiles: class ``cls``'s recall with each profile's defaults if its objects
+    stood as near their neighbours as the real labels' do (each gap band's recall, weighted by the
+    real views' share of that band; a band with no simulated object is left out and the rest
+    renormalised). "-" without real objects of the class."""
+    bands = [gap_band(g) for g in (0.0, GAP_BANDS[0], GAP_BANDS[1])]
+    w = np.array([band_counts(real.values(), cls, b, "n")[0] for b in bands], np.float64)
+    if not w.sum():
+        return "-"
+    vals = []
+    for r in results.values():
+        d = r["own"][cls]
+        n = np.array([d.get(f"n {b}", 0) for b in bands], np.float64)
+        f = np.array([d.get(f"found {b}", 0) for b in bands], np.float64)
+        ok = (n > 0) & (w > 0)
+        if ok.any():
+            vals.append(100 * float((w[ok] * f[ok] / n[ok]).sum() / w[ok].sum()))
+    if not vals:
+        return "-"
+    lo, hi = f"{min(vals):.0f}", f"{max(vals):.0f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def counts(results: dict, cls: str) -> tuple[int, int]:
+    """The fewest and most objects of class ``cls`` that a profile's scenes hold."""
+    n = [r["own"][cls].get("n", 0) for r in results.values()]
+    return min(n), max(n)
+
+
+def gap_table(results: dict, real: dict | None = None) -> str:
+    """Recall with each profile's defaults by the object's gap to its nearest labelled neighbour
+    (:data:`GAP_BANDS`), Pedestrian and Cyclist; with ``real`` ({source: {class: {"n", "n <band>"}}},
+    :func:`real_gap_counts`) the share of real KITTI objects in each band beside it."""
+    bands = [gap_band(g) for g in (0.0, GAP_BANDS[0], GAP_BANDS[1])]
+    lines = ["| sensor | class | " + " | ".join(f"gap {b}: recall" for b in bands) + " |",
+             "|---|---|" + "---:|" * len(bands)]
+    for prof, res in results.items():
+        for c in ("Pedestrian", "Cyclist"):
+            d = res["own"][c]
+            lines.append(f"| {prof} | {c} | " + " | ".join(
+                pct({"n": d.get(f"n {b}", 0), "found": d.get(f"found {b}", 0)}, "found") for b in bands) + " |")
+    if real:
+        lines += ["", "| real KITTI labels (by view) | class | " + " | ".join(f"gap {b}: share" for b in bands) + " |",
+                  "|---|---|" + "---:|" * len(bands)]
+        total = {c: defaultdict(int) for c in ("Pedestrian", "Cyclist")}
+        rows = [*real.items(), ("all", total)]
+        for per in real.values():
+            for c in total:
+                for k, v in per.get(c, {}).items():
+                    total[c][k] += v
+        for src, per in rows:
+            for c in ("Pedestrian", "Cyclist"):
+                d = per.get(c, {})
+                if d.get("n"):
+                    lines.append(f"| {src} | {c} | " + " | ".join(
+                        pct({"n": d["n"], "found": d.get(f"n {b}", 0)}, "found") for b in bands) + " |")
+    return "\n".join(lines)
+
+
+def real_sources(root=None) -> dict[str, str]:
+    """{name: delis input} of every labelled real source of the data root that is there: the object
+    roots, the raw drive, each tracking sequence, each SemanticKITTI sequence."""
+    from .data import Layout, data_root
+
+    lay = Layout(data_root(root))
+    out = {name: str(p) for name, p in lay.objects.items() if (p / "velodyne").is_dir()}
+    if (lay.raw / "velodyne_points").is_dir():
+        out["raw drive 0001"] = str(lay.raw)
+    velo = lay.tracking / "velodyne"
+    for seq in sorted(p.name for p in velo.iterdir() if p.is_dir()) if velo.is_dir() else []:
+        out[f"tracking {seq}"] = f"{lay.tracking}#{seq}"
+    for p in lay.semantic_sequences:
+        out[f"SemanticKITTI {p.name}"] = str(p)
+    return out
+
+
+def real_gap_counts(sources: dict[str, str]) -> dict:
+    """{source: {class: {"n", "n <band>"}}}: how near the labelled objects of real scans (>= the
+    minimum points, within 40 m; counted by view) stand to their nearest labelled neighbour.
+    ``sources``: {name: a delis input (a KITTI object root, raw drive, tracking sequence)}."""
+    from ..evaluate.classification import GT_TO_CLASS
+
+    out = {}
+    for name, src in sources.items():
+        per = {c: defaultdict(int) for c in CLASSES}
+        ds = L.open_input(src)
+        for i in range(len(ds)):
+            scan = ds[i]
+            objects = L.object_point_sets(scan)
+            for (t, pts, box), gap in zip(objects, object_gaps(objects)):
+                c = GT_TO_CLASS.get(t)
+                if c not in CLASSES or len(pts) < MIN_POINTS or float(np.hypot(box[0], box[1])) >= MAX_RANGE:
+                    continue
+                per[c]["n"] += 1
+                per[c][f"n {gap_band(gap)}"] += 1
+        out[name] = {c: dict(v) for c, v in per.items()}
+    return out
 
 
 def spread(results: dict, key: str, cls: str | None = None, what: str = "found") -> str:

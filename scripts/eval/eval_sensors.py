@@ -4,7 +4,7 @@
                                         [--no-results]
 
 For every profile of delis.sensors (hdl64, hdl32, vlp16, os1-64, os1-128), N street scenes are
-simulated from seed S (default 20 scenes, seed 0; the same streets for every profile) into DIR
+simulated from seed S (default 100 scenes, seed 0; the same streets for every profile) into DIR
 (default /tmp/delis_sensors; reused when there), and delis runs on them with the profile's
 defaults (``--sensor P``) and with the HDL-64E's (``--sensor hdl64``); and, unless --no-train,
 with a small PointNet that ``delis train`` fits on M other scenes of that profile (seed 1000,
@@ -29,7 +29,7 @@ TRAIN_SEED = 1000
 
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=20)
+    ap.add_argument("--scenes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--train-scenes", type=int, default=60)
     ap.add_argument("--epochs", type=int, default=25)
@@ -68,6 +68,15 @@ def main(argv):
               "else; split: two or more clusters share it; missed: removed as ground, cropped, filtered, or "
               "no cluster):\n")
         print(E.misses(results) + "\n")
+        print("Of them, the pedestrians':\n")
+        print(E.misses(results, ("Pedestrian",)) + "\n")
+        real = E.real_gap_counts(E.real_sources())
+        print(f"Recall with each profile's defaults by the object's gap to its nearest labelled neighbour (bird's-eye "
+              f"boxes, box to box; {E.gap_band(0.0)}: the two all but touch), and how near real KITTI objects of "
+              f"at least {E.MIN_POINTS} points within {E.MAX_RANGE:.0f} m stand to theirs"
+              + (" (every labelled real source in the data root, counted by view):\n" if real else
+                 " (no real data here: ../shared/kitti is absent):\n"))
+        print(E.gap_table(results, real) + "\n")
         short = E.target_met(results)
         print("Target (the issue): recall >= 90% for Car, Pedestrian and Cyclist on every profile with its "
               "defaults. " + ("Met." if not any(short.values()) else "Not met: " + "; ".join(
@@ -83,20 +92,55 @@ def main(argv):
               "together VLP-16 66 -> 71 of 87, HDL-32E 83 -> 87 of 110, OS1-64 88 -> 91 of 102. A sensor with denser "
               "rings (OS1-128, f = 0.85) keeps the HDL-64E's reach and ground: the reach shrunk by f split one "
               "more pedestrian (23/30 against 24/30).")
+        ped = [r["own"] for r in results.values()]
+        near, far = E.gap_band(0.0), E.gap_band(E.GAP_BANDS[1])
+        (fn, nn), (ff, nf) = E.band_counts(ped, "Pedestrian", near), E.band_counts(ped, "Pedestrian", far)
+        rn, rt = E.band_counts(real.values(), "Pedestrian", near, "n")[0], sum(
+            d.get("Pedestrian", {}).get("n", 0) for d in real.values())
+        rcn, rct = E.band_counts(real.values(), "Cyclist", near, "n")[0], sum(
+            d.get("Cyclist", {}).get("n", 0) for d in real.values())
+        sn = sum(d["Pedestrian"].get(f"n {near}", 0) for d in ped)
+        st = sum(d["Pedestrian"].get("n", 0) for d in ped)
+        merged = sum(d["Pedestrian"].get("merged", 0) for d in ped)
+        missed = sum(d["Pedestrian"].get(k, 0) for d in ped for k in ("merged", "split", "missed"))
+        lo, hi = E.counts(results, "Pedestrian")
+        clo, chi = E.counts(results, "Cyclist")
+
+        def share(a, b):
+            return f"{100 * a / b:.0f}% ({a}/{b})" if b else "--"
+
         print(f"\nWhat blocks the target: cars reach it on every profile ({E.spread(results, 'own', 'Car')}%) since "
-              "each simulated object is "
-              "counted by its own points (its instance in labels/; counted by its box, as before 2026-12-23, "
-              "the range noise left a median 18% of a car's points outside the box, and cars stayed at "
-              f"75-88%). Pedestrians do not ({E.spread(results, 'own', 'Pedestrian')}%): nearly all the misses are merges, "
-              "on the simulated "
-              "HDL-64E 7 of 7 (with a car 2, another pedestrian 2, a van and pedestrians 2, a wall 1), the "
-              "adaptive graph's known weakness (touching objects merge; docs/limits.md). Pedestrians and "
-              "cyclists are few here (1-24 per profile): their figures move by 4-100 points per object. The "
-              "models trained here name more objects than the bundled one on every profile, but at "
-              f"{E.spread(results, 'trained')} false alarms per scan against {E.spread(results, 'own')}: 25 epochs "
-              "on 60 scenes, no shape trees, and no Misc "
-              "prior tuned; a fair trained model needs more than this script spends. The reach and ground "
-              "rules above were chosen with the objects counted by their boxes.")
+              "each simulated object is counted by its own points (its instance in labels/; counted by its box, as "
+              "before 2026-12-23, the range noise left a median 18% of a car's points outside the box, and cars "
+              f"stayed at 75-88%). Pedestrians ({E.spread(results, 'own', 'Pedestrian')}%) and cyclists "
+              f"({E.spread(results, 'own', 'Cyclist')}%) do not. Of the pedestrians missed, {merged} of {missed} "
+              "were merged: their best cluster is mostly something else, the adaptive graph's known weakness "
+              "(touching objects merge; docs/limits.md). Over all profiles, pedestrians within "
+              f"{E.GAP_BANDS[0]:g} m of another labelled object are found in {share(fn, nn)}, those "
+              f"{E.GAP_BANDS[1]:g} m or more from every other in {share(ff, nf)}. "
+              + (f"The simulated pedestrians stand that near another object more often, {share(sn, st)}, than the "
+                 f"real ones, {share(rn, rt)} of the real pedestrian views (the table above). Each band's recall "
+                 f"weighted by the real views' share of it gives {E.reweighted(results, real, 'Pedestrian')}% for "
+                 f"pedestrians and {E.reweighted(results, real, 'Cyclist')}% for cyclists over the profiles (real "
+                 f"cyclists that near another object: {share(rcn, rct)} of the views; the simulator puts most of its cyclists 0.8-1.6 m "
+                 "off the kerb, in the parked row where a street has one). Those figures are not a measure of "
+                 "delis: they say how much of the shortfall is the simulated streets, and what is left is the "
+                 "graph's. " if real else "")
+              + "A graph that joins the points within its reach cannot cut touching objects; splitting person-sized "
+              "clusters between two head-height tops was tried and "
+              f"left out (docs/negative-results.md). Pedestrians number {lo}-{hi} per profile here and cyclists "
+              f"{clo}-{chi}: one object moves a cyclist's figure by {100 / max(clo, 1):.0f} points where there "
+              "are fewest. The models trained here name more objects than the bundled one on every profile, "
+              f"but at {E.spread(results, 'trained')} false alarms per scan against {E.spread(results, 'own')}: "
+              "25 epochs on 60 scenes, no shape trees, and no Misc prior tuned; a fair trained model needs more "
+              "than this script spends. The reach and ground rules above were chosen with the objects counted by "
+              "their boxes.")
+        worse = [f"{p} {c} {r['own'][c]['found']}/{r['own'][c]['n']} against {r['hdl64'][c]['found']}"
+                 for p, r in results.items() if p != "hdl64" for c in E.CLASSES
+                 if r["own"][c].get("n") and r["own"][c]["found"] < r["hdl64"][c]["found"]]
+        if worse:
+            print("\nWhere a profile's own defaults find fewer than the HDL-64E's: " + "; ".join(worse) + ". The "
+                  "rules were chosen on the three classes together (seed 900 above), where cars are most.")
         print("\nThe profiles' reach (delis/sensors.py; f = ring spacing / the HDL-64E's 0.42 deg):\n")
         print("| sensor | beams | ring spacing, deg | columns | f | xy_reach | z_reach | reach_range | "
               "max_reach_scale | ground rings | ground_distance |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -106,7 +150,7 @@ def main(argv):
                   f"{d['adaptive_radius']:.3f} | {d['adaptive_z_radius']:.2f} | {d['adaptive_reach_range']:.2f} | "
                   f"{d['adaptive_max_scale']:.2f} | {g['n_rings']} | {g['distance']:.3f} |")
         print(f"\n{time.perf_counter() - t0:.0f} s in all (simulations and models reused from {a.work} where "
-              "there; from nothing some 6 minutes on one core, most of it training).")
+              "there; from nothing some 10 minutes on one core, most of it training).")
         rec.summary = results
 
 

@@ -529,6 +529,48 @@ def test_the_sensor_tables_spread_is_computed_from_the_results():
     assert spread(res, "own", "Pedestrian") == "-" and spread(res, "nothing") == "-"
 
 
+def test_objects_gap_to_their_nearest_neighbour_by_band():
+    from delis.experiments.sensors import gap_band, object_gaps
+
+    box = lambda x, y, l=0.6, w=0.6: np.array([x, y, 0.9, l, w, 1.8, 0.0])
+    objects = [("Pedestrian", np.arange(30), box(10, 0)), ("Pedestrian", np.arange(30), box(10, 0.65)),
+               ("Car", np.arange(30), box(10, 3.0, 4.0, 1.8)), ("DontCare", np.arange(0), box(10, 1.4)),
+               ("Cyclist", np.arange(30), box(30, 0))]
+    gaps = object_gaps(objects)
+    np.testing.assert_allclose(gaps[:3], [0.05, 0.05, 3.0 - 0.9 - 0.65 - 0.3], atol=1e-9)
+    assert np.isinf(gaps[3]) and gaps[4] > 17   # a DontCare region is nobody's neighbour
+    assert [gap_band(g) for g in (0.05, 0.2, 0.3, np.inf)] == ["< 0.1 m", "0.1-0.3 m", ">= 0.3 m", ">= 0.3 m"]
+
+
+def test_recall_reweighted_to_the_real_gaps():
+    from delis.experiments.sensors import band_counts, gap_table, reweighted
+
+    near, mid, far = "< 0.1 m", "0.1-0.3 m", ">= 0.3 m"
+    ped = {"n": 20, "found": 14, f"n {near}": 10, f"found {near}": 5, f"n {far}": 10, f"found {far}": 9}
+    res = {"p": {"own": {"Pedestrian": ped, "Cyclist": {"n": 0}}}}
+    real = {"a": {"Pedestrian": {"n": 4, f"n {near}": 1, f"n {far}": 3}}, "b": {"Pedestrian": {"n": 1, f"n {mid}": 1}}}
+    assert band_counts([{"Pedestrian": ped}], "Pedestrian", near) == (5, 10) and band_counts(real.values(), "Pedestrian", near, "n")[0] == 1
+    # the mid band has no simulated pedestrian: it is left out, 1 near and 3 far views weigh the rest
+    assert reweighted(res, real, "Pedestrian") == f"{100 * (0.5 * 1 + 0.9 * 3) / 4:.0f}"
+    assert reweighted(res, real, "Cyclist") == "-"
+    t = gap_table(res, real)
+    assert "| p | Pedestrian | 50% (5/10) | -- | 90% (9/10) |" in t
+    assert "| all | Pedestrian | 20% (1/5) | 20% (1/5) | 60% (3/5) |" in t
+
+
+@pytest.mark.realdata
+def test_real_objects_gaps_are_counted_on_the_shared_data():
+    from delis.experiments.sensors import real_gap_counts, real_sources
+
+    root = need(REPO.parent / "shared" / "kitti")
+    src = real_sources(root)
+    assert "object" in src
+    got = real_gap_counts({"object": src["object"]})["object"]
+    for c, d in got.items():   # every counted view falls in one band
+        assert d.get("n", 0) == sum(v for k, v in d.items() if k.startswith("n ") and k != "n")
+    assert got["Car"]["n"] > 0
+
+
 def test_the_joint_weight_rule_trusts_the_model_that_names_right(prepared):
     from delis.experiments.selection import WEIGHT_GRID, joint_weights, nested_weights
 
