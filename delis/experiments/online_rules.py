@@ -48,6 +48,22 @@ def sticky(tau: float, k: int) -> Rule:
     return rule
 
 
+def sticky_else_shipped(tau: float, k: int) -> Rule:
+    """:func:`sticky`, but before a name is kept the shipped rule (:func:`delis.track.tracker.online_probs`:
+    half the track's ``sqrt(n)``-weighted mean so far, half the view) instead of the view alone."""
+    from ..track.tracker import online_probs, view_weight
+
+    keep = sticky(tau, k)
+
+    def rule(state, p, n, misc):
+        w = float(view_weight(n))
+        state["w"] = state.get("w", 0.0) + w
+        state["p"] = state.get("p", 0.0) + w * p
+        c = keep(state, p, n, misc)
+        return c if state["count"].max() >= k else int(online_probs(state["p"] / state["w"], p).argmax())
+    return rule
+
+
 def vote(tau: float, misc_tau: float) -> Rule:
     """Confident views vote: a view whose top class reaches ``tau`` (Misc: ``misc_tau``) gives that
     class a vote; the track takes the class with most votes so far, the view alone until the first."""
@@ -68,6 +84,8 @@ def family() -> dict[str, Rule | None]:
     rules: dict[str, Rule | None] = {SHIPPED: None, "the view alone": single, "the track's mean": track_mean}
     for tau, k in itertools.product((0.5, 0.6, 0.7, 0.8, 0.9), (1, 2, 3, 4)):
         rules[f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}"] = sticky(tau, k)
+    for tau, k in itertools.product((0.5, 0.7, 0.9), (1, 2)):
+        rules[f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}, else shipped"] = sticky_else_shipped(tau, k)
     for tau, m in itertools.product((0.5, 0.7, 0.9), (0.5, 0.7, 0.9, 0.99)):
         rules[f"vote: >= {tau:g}, Misc >= {m:g}"] = vote(tau, m)
     return rules

@@ -620,6 +620,13 @@ def test_online_rules_name_tracks_by_their_views_so_far():
     # the car keeps its name from the near view on (2 of 3) and the background track keeps Car (3 alarms)
     assert (keep["online"], keep["false_alarms"]["online"]) == (2, 3)
     assert R.apply(_track_frames(), rules["sticky: 2 views >= 0.9"])["online"] == 1
+    keep_else = R.apply(_track_frames(), rules["sticky: 1 view >= 0.9, else shipped"])
+    assert (keep_else["online"], keep_else["false_alarms"]["online"]) == (2, 3)
+    # before a name is kept it names as the shipped rule does, not as the view alone
+    rule, state = R.sticky_else_shipped(0.9, 1), {}
+    assert rule(state, np.array([0.1, 0, 0, 0.9]), 400, 3) == 3
+    assert rule(state, np.array([0.6, 0, 0, 0.4]), 20, 3) == 3 and R.single({}, np.array([0.6, 0, 0, 0.4]), 20, 3) == 0
+    assert rule(state, np.array([0.95, 0, 0, 0.05]), 20, 3) == 0 and rule(state, np.array([0, 0, 0, 1.0]), 400, 3) == 0
     ev = R.evidence(_track_frames())
     assert ev == {"object_tracks": 1, "object_tracks_dense_misc": 0, "object_tracks_background": 0,
                   "background_tracks": 1, "background_tracks_sure": 1}
