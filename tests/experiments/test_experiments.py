@@ -566,7 +566,7 @@ def test_real_objects_gaps_are_counted_on_the_shared_data():
     src = real_sources(root)
     assert "object" in src
     got = real_gap_counts({"object": src["object"]})["object"]
-    for c, d in got.items():   # every counted view falls in one band
+    for d in got.values():   # every counted view falls in one band
         assert d.get("n", 0) == sum(v for k, v in d.items() if k.startswith("n ") and k != "n")
     assert got["Car"]["n"] > 0
 
