@@ -83,12 +83,18 @@ def _clipped_edge_area(X: np.ndarray, Y: np.ndarray, x_is_second: bool) -> np.nd
     return np.where(keep, 0.5 * _cross(p0, p1), 0.0).sum(axis=1)
 
 
-def bev_intersection_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Intersection area of BEV box pairs. a, b: (P, 5) ``x y l w yaw``. Returns (P,) m^2."""
+def _bev_pair_arrays(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """Two arrays of BEV boxes as (P, 5) float64, checked to be pairs (the same length)."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 5)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 5)
     if len(a) != len(b):
         raise ValueError(f"pair arrays differ in length: {len(a)} and {len(b)}")
+    return a, b
+
+
+def bev_intersection_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection area of BEV box pairs. a, b: (P, 5) ``x y l w yaw``. Returns (P,) m^2."""
+    a, b = _bev_pair_arrays(a, b)
     if len(a) == 0:
         return np.zeros(0)
     origin = a[:, None, :2]
@@ -187,10 +193,7 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 def bev_gap_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The gap between BEV box pairs, metres: the shortest distance between the two rectangles, 0 where
     they touch or overlap. a, b: (P, 5) ``x y l w yaw``. Returns (P,)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 5)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 5)
-    if len(a) != len(b):
-        raise ValueError(f"pair arrays differ in length: {len(a)} and {len(b)}")
+    a, b = _bev_pair_arrays(a, b)
     if len(a) == 0:
         return np.zeros(0)
     A, B = bev_corners(a), bev_corners(b)   # (P, 4, 2)
