@@ -71,15 +71,22 @@ def weighted(real, probs: dict, shape: dict, near: float, far: float) -> dict:
             for d in real if d.key in probs and d.key in shape}
 
 
-def most_named(real, combos: dict, folds: set[str], fallback=None):
+def named_at(real, probs: dict, folds: set[str], prior: float) -> tuple[int, bool]:
+    """(objects found and named, whether the false alarms stay within :data:`FA_BUDGET`) of these
+    probabilities on these folds' scans at this Misc prior."""
+    rep = evaluate(real, on_folds(real, probs, folds), prior, ap=False)
+    return sum(o["named"] for o in rep["objects"]), within_budget(rep)
+
+
+def most_named(real, combos: dict, folds: set[str], fallback=None, prior=None):
     """The key of ``combos`` ({key: {scan: probabilities}}) whose probabilities find and name the most
-    objects at Misc prior 0 on these folds' scans with the false alarms within :data:`FA_BUDGET`
-    (the first in ``combos``' order on a tie; ``fallback`` when none stays within it)."""
+    objects on these folds' scans with the false alarms within :data:`FA_BUDGET` (the first in
+    ``combos``' order on a tie; ``fallback`` when none stays within it), at Misc prior 0 or, with
+    ``prior``, at ``prior(probabilities, folds)``."""
     best, best_n = fallback, -1
     for key, probs in combos.items():
-        rep = evaluate(real, on_folds(real, probs, folds), 0.0, ap=False)
-        n = sum(o["named"] for o in rep["objects"])
-        if within_budget(rep) and n > best_n:
+        n, ok = named_at(real, probs, folds, 0.0 if prior is None else prior(probs, folds))
+        if ok and n > best_n:
             best, best_n = key, n
     return best
 
@@ -124,18 +131,13 @@ def joint_weights(real, probs: dict, shape: dict):
     combos = {w: weighted(real, probs, shape, *w) for w in WEIGHT_GRID}
     folds = sorted({d.fold for d in real if d.key in combos[WEIGHT_GRID[0]]})
 
-    def score(w, fs):
-        b = choose_prior(real, combos[w], fs)
-        rep = evaluate(real, on_folds(real, combos[w], fs), b, ap=False)
-        return sum(o["named"] for o in rep["objects"]), within_budget(rep), b
+    def prior(p, fs):
+        return choose_prior(real, p, fs)
 
-    chosen = {}
-    for f in folds:
-        best, best_n = (0.5, 0.5), -1
-        for w in WEIGHT_GRID:
-            n, ok, _ = score(w, set(folds) - {f})
-            if ok and n > best_n:
-                best, best_n = w, n
-        chosen[f] = best
+    chosen = {f: most_named(real, combos, set(folds) - {f}, (0.5, 0.5), prior) for f in folds}
     out = {d.key: combos[chosen[d.fold]][d.key] for d in real if d.key in combos[WEIGHT_GRID[0]]}
-    return out, chosen, {w: score(w, set(folds)) for w in WEIGHT_GRID}
+    every = {}
+    for w in WEIGHT_GRID:
+        b = prior(combos[w], set(folds))
+        every[w] = (*named_at(real, combos[w], set(folds), b), b)
+    return out, chosen, every
