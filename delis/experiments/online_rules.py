@@ -34,17 +34,24 @@ def track_mean(state: dict, p: np.ndarray, n: int, misc: int) -> int:
     return int(state["p"].argmax())
 
 
+def _kept_name(state: dict, p: np.ndarray, misc: int, tau: float, k: int) -> int | None:
+    """The class a track keeps once ``k`` of its views so far named Car, Pedestrian or Cyclist with
+    probability >= ``tau`` (the class with most such views), counting this view; None before."""
+    count = state.setdefault("count", np.zeros(len(p)))
+    q = p.copy()
+    q[misc] = 0.0
+    c = int(q.argmax())
+    if q[c] >= tau:
+        count[c] += 1
+    return int(count.argmax()) if count.max() >= k else None
+
+
 def sticky(tau: float, k: int) -> Rule:
     """A track keeps Car, Pedestrian or Cyclist once ``k`` of its views so far named that class with
     probability >= ``tau`` (the class with most such views); before that, the view alone."""
     def rule(state, p, n, misc):
-        count = state.setdefault("count", np.zeros(len(p)))
-        q = p.copy()
-        q[misc] = 0.0
-        c = int(q.argmax())
-        if q[c] >= tau:
-            count[c] += 1
-        return int(count.argmax()) if count.max() >= k else int(p.argmax())
+        c = _kept_name(state, p, misc, tau, k)
+        return int(p.argmax()) if c is None else c
     return rule
 
 
@@ -53,14 +60,12 @@ def sticky_else_shipped(tau: float, k: int) -> Rule:
     half the track's ``sqrt(n)``-weighted mean so far, half the view) instead of the view alone."""
     from ..track.tracker import online_probs, view_weight
 
-    keep = sticky(tau, k)
-
     def rule(state, p, n, misc):
         w = float(view_weight(n))
         state["w"] = state.get("w", 0.0) + w
         state["p"] = state.get("p", 0.0) + w * p
-        c = keep(state, p, n, misc)
-        return c if state["count"].max() >= k else int(online_probs(state["p"] / state["w"], p).argmax())
+        c = _kept_name(state, p, misc, tau, k)
+        return int(online_probs(state["p"] / state["w"], p).argmax()) if c is None else c
     return rule
 
 
