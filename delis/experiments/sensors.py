@@ -35,6 +35,11 @@ def gap_band(gap: float) -> str:
     return f"< {lo:g} m" if gap < lo else f"{lo:g}-{hi:g} m" if gap < hi else f">= {hi:g} m"
 
 
+def band_names() -> list[str]:
+    """The names of the gap bands of :data:`GAP_BANDS`, nearest first."""
+    return [gap_band(g) for g in (0.0, *GAP_BANDS)]
+
+
 def object_gaps(objects) -> list[float]:
     """Each object's gap (metres) to the nearest other labelled object of its scan (BEV boxes,
     :func:`delis.evaluate.iou.nearest_gaps`; DontCare regions are not objects); ``objects`` from
@@ -172,7 +177,7 @@ def reweighted(results: dict, real: dict, cls: str) -> str:
     stood as near their neighbours as the real labels' do (each gap band's recall, weighted by the
     real views' share of that band; a band with no simulated object is left out and the rest
     renormalised). "-" without real objects of the class."""
-    bands = [gap_band(g) for g in (0.0, GAP_BANDS[0], GAP_BANDS[1])]
+    bands = band_names()
     w = np.array([band_counts(real.values(), cls, b, "n")[0] for b in bands], np.float64)
     if not w.sum():
         return "-"
@@ -190,6 +195,11 @@ def reweighted(results: dict, real: dict, cls: str) -> str:
     return lo if lo == hi else f"{lo}-{hi}"
 
 
+def total(per_source, cls: str) -> int:
+    """The objects of class ``cls`` summed over ``per_source`` (measure() or real_gap_counts() dicts)."""
+    return sum(d.get(cls, {}).get("n", 0) for d in per_source)
+
+
 def counts(results: dict, cls: str) -> tuple[int, int]:
     """The fewest and most objects of class ``cls`` that a profile's scenes hold."""
     n = [r["own"][cls].get("n", 0) for r in results.values()]
@@ -200,7 +210,7 @@ def gap_table(results: dict, real: dict | None = None) -> str:
     """Recall with each profile's defaults by the object's gap to its nearest labelled neighbour
     (:data:`GAP_BANDS`), Pedestrian and Cyclist; with ``real`` ({source: {class: {"n", "n <band>"}}},
     :func:`real_gap_counts`) the share of real KITTI objects in each band beside it."""
-    bands = [gap_band(g) for g in (0.0, GAP_BANDS[0], GAP_BANDS[1])]
+    bands = band_names()
     lines = ["| sensor | class | " + " | ".join(f"gap {b}: recall" for b in bands) + " |",
              "|---|---|" + "---:|" * len(bands)]
     for prof, res in results.items():

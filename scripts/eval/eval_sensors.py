@@ -95,12 +95,9 @@ def main(argv):
         ped = [r["own"] for r in results.values()]
         near, far = E.gap_band(0.0), E.gap_band(E.GAP_BANDS[1])
         (fn, nn), (ff, nf) = E.band_counts(ped, "Pedestrian", near), E.band_counts(ped, "Pedestrian", far)
-        rn, rt = E.band_counts(real.values(), "Pedestrian", near, "n")[0], sum(
-            d.get("Pedestrian", {}).get("n", 0) for d in real.values())
-        rcn, rct = E.band_counts(real.values(), "Cyclist", near, "n")[0], sum(
-            d.get("Cyclist", {}).get("n", 0) for d in real.values())
-        sn = sum(d["Pedestrian"].get(f"n {near}", 0) for d in ped)
-        st = sum(d["Pedestrian"].get("n", 0) for d in ped)
+        rn, rt = E.band_counts(real.values(), "Pedestrian", near, "n")[0], E.total(real.values(), "Pedestrian")
+        rcn, rct = E.band_counts(real.values(), "Cyclist", near, "n")[0], E.total(real.values(), "Cyclist")
+        st = E.total(ped, "Pedestrian")
         merged = sum(d["Pedestrian"].get("merged", 0) for d in ped)
         missed = sum(d["Pedestrian"].get(k, 0) for d in ped for k in ("merged", "split", "missed"))
         lo, hi = E.counts(results, "Pedestrian")
@@ -118,7 +115,7 @@ def main(argv):
               "(touching objects merge; docs/limits.md). Over all profiles, pedestrians within "
               f"{E.GAP_BANDS[0]:g} m of another labelled object are found in {share(fn, nn)}, those "
               f"{E.GAP_BANDS[1]:g} m or more from every other in {share(ff, nf)}. "
-              + (f"The simulated pedestrians stand that near another object more often, {share(sn, st)}, than the "
+              + (f"The simulated pedestrians stand that near another object more often, {share(nn, st)}, than the "
                  f"real ones, {share(rn, rt)} of the real pedestrian views (the table above). Each band's recall "
                  f"weighted by the real views' share of it gives {E.reweighted(results, real, 'Pedestrian')}% for "
                  f"pedestrians and {E.reweighted(results, real, 'Cyclist')}% for cyclists over the profiles (real "
