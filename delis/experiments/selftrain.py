@@ -210,8 +210,9 @@ def sequence_views(seqs: dict[str, list]) -> list[tuple]:
 def track_pseudo_rows(views: list[tuple], hold_out: set[str], teacher):
     """(X, y) shape features and classes of the unlabelled segments that belong to tracks named
     consistently (:data:`TRACK_MIN_VIEWS`, :data:`TRACK_AGREE`) by the trees ``teacher``, over
-    every sequence of ``views`` (:func:`sequence_views`) outside ``hold_out``, tracked as
-    ``delis track`` does."""
+    every sequence of ``views`` (:func:`sequence_views`) outside ``hold_out``, tracked by
+    ``delis track``'s :class:`~delis.track.tracker.Tracker` (in the oxts frame, or the sensor frame
+    where a sequence has none: measured so before ``delis track`` took the clusters' ego motion)."""
     objects = [L.CLASSES.index(c) for c in ("Car", "Pedestrian", "Cyclist")]
     X, y = [], []
     for fold, F, off, steps, unlabelled in views:
