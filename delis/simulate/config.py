@@ -121,8 +121,21 @@ class SceneConfig:
     groups_per_100m: float = 1.5
     #: Share of pedestrians that are children.
     child_share: float = 0.15
+    #: The gap between two pedestrians of a group, box to box, metres: a uniform draw per
+    #: pedestrian (labelled boxes never overlap). (0.0, 0.5) since 2026-12-24; until then the
+    #: members' circles could overlap and 67% of them stood within 0.1 m of another.
+    group_gap: tuple[float, float] = (0.0, 0.5)
+    #: Spots tried for each member of a group before it is left out.
+    group_tries: int = 5
     #: Cyclists per 100 m.
     cyclists_per_100m: float = 2.0
+    #: Of the 70% of cyclists that ride in the road: their centre's distance from the parked
+    #: row's outer edge (the kerb where the side has no row), metres. The row is taken as
+    #: ``parked_row_width`` wide (a vehicle 0.15-0.45 m off the kerb, up to 2.5 m wide). Until
+    #: 2026-12-24 they rode 0.8-1.6 m off the kerb, inside the row, and 10% of them stood within
+    #: 0.1 m of a labelled box, where none of the real cyclists in ../shared do (0 of 178 views).
+    cyclist_road_offset: tuple[float, float] = (0.6, 1.5)
+    parked_row_width: float = 2.6
     #: Misc objects (trailers) per 100 m.
     misc_per_100m: float = 0.5
     #: Poles and signs per 100 m per side.

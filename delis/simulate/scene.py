@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import labels_sem as S
+from ..evaluate.iou import bev_gap_pairs
 from .config import SceneConfig
 from .ground import Ground
 from .shapes import Prim, box_prim
@@ -217,16 +218,36 @@ def bush(rng):
 # --- the street --------------------------------------------------------------------------------
 
 class _Layout:
-    """Placed objects' BEV circles, to keep new objects from overlapping old ones."""
+    """Placed objects' BEV circles, to keep new objects from overlapping old ones, and the labelled
+    objects' BEV boxes ``(x, y, l, w, yaw)``, to keep labelled objects apart by a stated gap (two
+    circles may overlap by ``1 - slack`` of their radii, which lets a cyclist's box reach into a
+    parked car's)."""
 
     def __init__(self, clearance: float):
         self.circles = [(0.0, 0.0, clearance)]
+        self.boxes: list[tuple[float, float, float, float, float]] = []
 
     def free(self, x, y, r, slack=0.8) -> bool:
         return all(math.hypot(x - cx, y - cy) >= slack * (r + cr) for cx, cy, cr in self.circles)
 
-    def add(self, x, y, r):
+    def box_free(self, box, gap: float) -> bool:
+        """Whether the BEV box ``(x, y, l, w, yaw)`` is at least ``gap`` metres from every
+        labelled box placed (``gap`` 0: apart from each, however little)."""
+        if not self.boxes:
+            return True
+        others = np.array(self.boxes)
+        near = np.hypot(others[:, 0] - box[0], others[:, 1] - box[1]) < gap + 0.5 * (
+            np.hypot(others[:, 2], others[:, 3]) + math.hypot(box[2], box[3]))
+        if not near.any():
+            return True
+        b = np.repeat(np.asarray(box, dtype=np.float64)[None], int(near.sum()), axis=0)
+        g = bev_gap_pairs(b, others[near])
+        return bool((g > 0).all() and (g >= gap).all())
+
+    def add(self, x, y, r, box=None):
         self.circles.append((x, y, r))
+        if box is not None:
+            self.boxes.append(tuple(float(v) for v in box))
 
 
 def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), mount_height: float = 1.73) -> Scene:
@@ -257,20 +278,24 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), m
     def n_of(rate):
         return int(rng.poisson(rate * length / 100.0))
 
-    def put(prims, u, v, yaw_road, type_=None, dims=None, name="", slack=0.8, check=True):
+    def put(prims, u, v, yaw_road, type_=None, dims=None, name="", slack=0.8, check=True, gap=0.0):
+        """Place an object at road coordinates (u, v); None where it would overlap one placed
+        before (``check``): their circles by more than ``slack`` allows, or, for a labelled object
+        (``type_``), its box closer than ``gap`` m to a labelled box."""
         x, y = g.to_velo(u, v)
-        probe = SimObject(place(prims, x, y, 0.0, g.yaw + yaw_road))
+        yaw = g.yaw + yaw_road
+        probe = SimObject(place(prims, x, y, 0.0, yaw))
         _, _, r, _, _ = probe.bounds()
-        if check and not lay.free(x, y, r, slack):
+        box = None if type_ is None else (x, y, dims[0], dims[1], yaw)
+        if check and not (lay.free(x, y, r, slack) and (box is None or lay.box_free(box, gap))):
             return None
         z = g.height_at(x, y)
-        yaw = g.yaw + yaw_road
         obj = SimObject(place(prims, x, y, z, yaw), type_, None, name)
         if type_ is not None:
             l, w, h = dims
             obj.box = np.array([x, y, z + h / 2, l, w, h, math.atan2(math.sin(yaw), math.cos(yaw))])
         if check:
-            lay.add(x, y, r)
+            lay.add(x, y, r, box)
         scene.objects.append(obj)
         return obj
 
@@ -286,9 +311,11 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), m
     built = {side: rng.random() < cfg.building_side_prob for side, _, _ in sides}
 
     # parked rows along the kerbs
+    parked = set()
     for side, edge, _ in sides:
         if rng.random() > cfg.parking_side_prob:
             continue
+        parked.add(side)
         # the mean spacing as it was with a 0.4 m floor: 4.5 m vehicles, 100 / parked_per_100m + 0.4 m
         mean_gap = max(100.0 / cfg.parked_per_100m - 4.1 - cfg.parked_gap_min, 0.3)
         u = u_lo + rng.uniform(0, 5)
@@ -338,14 +365,18 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig = SceneConfig(), m
         walking = rng.random() < 0.6
         for _ in range(int(rng.integers(2, 5))):
             prims, dims = pedestrian(rng, rng.random() < 0.3, walking)
-            put(prims, u0 + rng.uniform(-1.2, 1.2), v0 + rng.uniform(-0.6, 0.6), heading + rng.normal(0, 0.3),
-                "Pedestrian", dims, "group", slack=0.6)
+            gap = float(rng.uniform(*cfg.group_gap))
+            for _ in range(cfg.group_tries):   # a free spot near the others
+                if put(prims, u0 + rng.uniform(-1.2, 1.2), v0 + rng.uniform(-0.6, 0.6), heading + rng.normal(0, 0.3),
+                       "Pedestrian", dims, "group", slack=0.6, gap=gap) is not None:
+                    break
 
     for _ in range(n_of(cfg.cyclists_per_100m)):
         prims, dims = cyclist(rng)
         side, edge, sw = sides[int(rng.integers(2))]
-        if rng.random() < 0.7:
-            v = edge - side * rng.uniform(0.8, 1.6)
+        if rng.random() < 0.7:   # in the road: beside the parked row where the side has one
+            row = cfg.parked_row_width if side in parked else 0.0
+            v = edge - side * (row + rng.uniform(*cfg.cyclist_road_offset))
         else:
             v = edge + side * rng.uniform(0.5, max(sw - 0.5, 0.6))
         yaw = (0.0 if side < 0 else math.pi) + rng.normal(0, 0.1)

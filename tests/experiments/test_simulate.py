@@ -201,3 +201,27 @@ def test_cli_simulate(tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "velodyne" / "000000.bin").exists()
     assert '"frame": "000000"' in r.output
+
+
+def test_labelled_boxes_never_overlap_and_cyclists_ride_beside_the_parked_row():
+    from delis.evaluate.iou import nearest_gaps
+    from delis.simulate.config import SceneConfig
+    from delis.simulate.scene import generate_scene
+
+    cfg = SceneConfig()
+    road_cyclists = 0
+    for seed in range(40):
+        scene = generate_scene(np.random.default_rng(seed), cfg)
+        objs = [o for o in scene.objects if o.type is not None]
+        boxes = np.array([[o.box[0], o.box[1], o.box[3], o.box[4], o.box[6]] for o in objs])
+        gaps = nearest_gaps(boxes)
+        assert (gaps > 0).all(), f"scene {seed}: labelled boxes overlap"
+        g = scene.ground
+        parked_edges = {min((g.v_left, g.v_right), key=lambda e: abs(e - g.to_road(o.box[0], o.box[1])[1]))
+                        for o in objs if o.name == "parked"}
+        for o in objs:
+            v = g.to_road(o.box[0], o.box[1])[1]
+            if o.name == "cyclist" and g.v_right < v < g.v_left:   # in the road, not in a parked row
+                road_cyclists += 1
+                assert all(abs(e - v) >= cfg.parked_row_width for e in parked_edges), f"scene {seed}"
+    assert road_cyclists > 10
