@@ -93,45 +93,62 @@ def main(argv):
               "rings (OS1-128, f = 0.85) keeps the HDL-64E's reach and ground: the reach shrunk by f split one "
               "more pedestrian (23/30 against 24/30).")
         ped = [r["own"] for r in results.values()]
-        near, far = E.gap_band(0.0), E.gap_band(E.GAP_BANDS[1])
-        (fn, nn), (ff, nf) = E.band_counts(ped, "Pedestrian", near), E.band_counts(ped, "Pedestrian", far)
+        near, mid, far = E.band_names()
+        (fn, nn), (fm, nm) = E.band_counts(ped, "Pedestrian", near), E.band_counts(ped, "Pedestrian", mid)
+        ff, nf = E.band_counts(ped, "Pedestrian", far)
         rn, rt = E.band_counts(real.values(), "Pedestrian", near, "n")[0], E.total(real.values(), "Pedestrian")
+        rm = E.band_counts(real.values(), "Pedestrian", mid, "n")[0]
         rcn, rct = E.band_counts(real.values(), "Cyclist", near, "n")[0], E.total(real.values(), "Cyclist")
         st = E.total(ped, "Pedestrian")
         merged = sum(d["Pedestrian"].get("merged", 0) for d in ped)
         missed = sum(d["Pedestrian"].get(k, 0) for d in ped for k in ("merged", "split", "missed"))
         lo, hi = E.counts(results, "Pedestrian")
         clo, chi = E.counts(results, "Cyclist")
+        met = not any(short.values())
+        small = [c for c in ("Pedestrian", "Cyclist") if any(c in v for v in short.values())]
 
         def share(a, b):
             return f"{100 * a / b:.0f}% ({a}/{b})" if b else "--"
 
-        print(f"\nWhat blocks the target: cars reach it on every profile ({E.spread(results, 'own', 'Car')}%) since "
-              "each simulated object is counted by its own points (its instance in labels/; counted by its box, as "
-              "before 2026-12-23, the range noise left a median 18% of a car's points outside the box, and cars "
-              f"stayed at 75-88%). Pedestrians ({E.spread(results, 'own', 'Pedestrian')}%) and cyclists "
-              f"({E.spread(results, 'own', 'Cyclist')}%) do not. Of the pedestrians missed, {merged} of {missed} "
-              "were merged: their best cluster is mostly something else, the adaptive graph's known weakness "
-              "(touching objects merge; docs/limits.md). Over all profiles, pedestrians within "
-              f"{E.GAP_BANDS[0]:g} m of another labelled object are found in {share(fn, nn)}, those "
-              f"{E.GAP_BANDS[1]:g} m or more from every other in {share(ff, nf)}. "
-              + (f"The simulated pedestrians stand that near another object more often, {share(nn, st)}, than the "
-                 f"real ones, {share(rn, rt)} of the real pedestrian views (the table above). Each band's recall "
-                 f"weighted by the real views' share of it gives {E.reweighted(results, real, 'Pedestrian')}% for "
-                 f"pedestrians and {E.reweighted(results, real, 'Cyclist')}% for cyclists over the profiles (real "
-                 f"cyclists that near another object: {share(rcn, rct)} of the views; the simulator puts most of its cyclists 0.8-1.6 m "
-                 "off the kerb, in the parked row where a street has one). Those figures are not a measure of "
-                 "delis: they say how much of the shortfall is the simulated streets, and what is left is the "
-                 "graph's. " if real else "")
+        def often(sim, real):   # "about as often ... as", "more often ... than"
+            if abs(sim - real) < 0.03:
+                return "about as often", "as"
+            return ("more often" if sim > real else "less often"), "than"
+
+        close = E.GAP_BANDS[1]
+        how, than = often((nn + nm) / max(st, 1), (rn + rm) / max(rt, 1))
+        print(("\nWhat the target rests on" if met else "\nWhat blocks the target") + ": cars reach it on every "
+              f"profile ({E.spread(results, 'own', 'Car')}%) since each simulated object is counted by its own "
+              "points (its instance in labels/; counted by its box, as before 2026-12-23, the range noise left a "
+              "median 18% of a car's points outside the box, and cars stayed at 75-88%). Pedestrians "
+              f"({E.spread(results, 'own', 'Pedestrian')}%) and cyclists ({E.spread(results, 'own', 'Cyclist')}%) "
+              + ("reach it too, on simulated streets where as many pedestrians stand within 0.3 m of another "
+                 "object as on the real ones, but fewer within 0.1 m, where the graph merges most (below). Before "
+                 "2026-12-24 the simulator let labelled boxes overlap (a third of its pedestrians stood within "
+                 "0.1 m of another labelled box, against 12% of the real views) and rode its cyclists inside the "
+                 "parked row; on those streets the same defaults found 81-94% of the pedestrians and 71-88% of "
+                 "the cyclists. The simulator changed, not delis. "
+                 if met else f"do not ({', '.join(small) or 'none'} short somewhere). ")
+              + f"Of the pedestrians missed, {merged} of {missed} were merged: their best cluster is mostly "
+              "something else, the adaptive graph's known weakness (touching objects merge; docs/limits.md). "
+              f"Over all profiles, pedestrians within {close:g} m of another labelled object are found in "
+              f"{share(fn + fm, nn + nm)}, those {close:g} m or more from every other in {share(ff, nf)}. "
+              + (f"The simulated pedestrians stand that near another object {how}, {share(nn + nm, st)}, {than} the "
+                 f"real ones, {share(rn + rm, rt)} of the real pedestrian views (the "
+                 f"table above; within {E.GAP_BANDS[0]:g} m: {share(nn, st)} against {share(rn, rt)}). Each band's "
+                 f"recall weighted by the real views' share of it gives {E.reweighted(results, real, 'Pedestrian')}% "
+                 f"for pedestrians and {E.reweighted(results, real, 'Cyclist')}% for cyclists over the profiles (real "
+                 f"cyclists within {E.GAP_BANDS[0]:g} m of another object: {share(rcn, rct)} of the views). "
+                 if real else "")
               + "A graph that joins the points within its reach cannot cut touching objects; splitting person-sized "
               "clusters between two head-height tops was tried and "
               f"left out (docs/negative-results.md). Pedestrians number {lo}-{hi} per profile here and cyclists "
               f"{clo}-{chi}: one object moves a cyclist's figure by {100 / max(clo, 1):.0f} points where there "
-              "are fewest. The models trained here name more objects than the bundled one on every profile, "
+              "are fewest. The models trained here name more objects than the bundled one on most profiles, "
               f"but at {E.spread(results, 'trained')} false alarms per scan against {E.spread(results, 'own')}: "
               "25 epochs on 60 scenes, no shape trees, and no Misc prior tuned; a fair trained model needs more "
               "than this script spends. The reach and ground rules above were chosen with the objects counted by "
-              "their boxes.")
+              "their boxes, on the simulated streets of before 2026-12-24.")
         worse = [f"{p} {c} {r['own'][c]['found']}/{r['own'][c]['n']} against {r['hdl64'][c]['found']}"
                  for p, r in results.items() if p != "hdl64" for c in E.CLASSES
                  if r["own"][c].get("n") and r["own"][c]["found"] < r["hdl64"][c]["found"]]
