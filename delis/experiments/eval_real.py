@@ -219,7 +219,7 @@ def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, 
                              "near_range": NEAR_RANGE}
         equal = {k: L.combine(p, shape[k]) for k, p in probs.items() if k in shape}
         say(f"\nPointNet weight in the combination (near {NEAR_RANGE:g} m, far), chosen per fold on the other "
-            f"folds: " + ", ".join(f"{f} {w}" for f, w in chosen_w.items()) + f"; on every fold: {overall_w}")
+            f"folds: " + ", ".join(f"{f} {w}" for f, w in chosen_w.items()) + f"; chosen on all the folds together (what delis run uses): {overall_w}")
         runs = [("combined", "PointNet and shape model, weights by range chosen per fold on the other folds "
                              "(the default)", both),
                 ("combined_equal", "PointNet and shape model, plain geometric mean", equal)] + runs
@@ -236,7 +236,7 @@ def main_run(data: Loaded, recipe: EvalRecipe, sources: set[str], command: str, 
             headline = headline_summary(rep, len({d.fold for d in real if d.key in nested}))
             say(f"\n### {title}, all sources, leave-one-drive-out, Misc prior chosen per fold on the other "
                 f"folds (the lowest of {PRIOR_GRID[0]}..{PRIOR_GRID[-1]} with false alarms per scan within "
-                f"{FA_BUDGET}; on every fold: {overall})\n")
+                f"{FA_BUDGET}; chosen on all the folds together, what delis run uses: {overall})\n")
             say("priors per fold: " + ", ".join(f"{f} {b}" for f, b in chosen.items()) + "\n")
             say(tables(rep, prior="chosen per fold (above)"))
             report[name]["nested"] = {k: v for k, v in rep.items() if k != "objects"} | {
