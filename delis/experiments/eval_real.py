@@ -144,17 +144,19 @@ def open_variant(doc: str, argv=None, extra=None) -> Variant:
     return Variant(options, recipe, data, held_out(recipe, data))
 
 
-def report_variant(options, data: Loaded, name: str, title: str, body: str, script: str, argv) -> Path | None:
+def report_variant(options, data: Loaded, name: str, title: str, body: str, script: str, argv,
+                   summary: dict | None = None) -> Path | None:
     """Print ``body``, the tables of a script that compares variants on this run's folds, and unless
     ``options.no_results`` (the options of :func:`add_variant_arguments`) write it to
     <options.results>/<name>.md (default docs/results/), headed by its command, the data it read
-    (scans, folds, stage key) and the date. Returns the file written, or None."""
+    (scans, folds, stage key) and the date, with ``summary`` in <name>.json when given. Returns the
+    file written, or None."""
     print(body)
     if options.no_results:
         return None
     folds = len({d.fold for d in data.real})
     line = f"{data_root(options.data)} ({len(data.real)} real scans in {folds} folds; stage key {data.stage})"
-    md = write_results(name, title, body, command_line(script, argv), line, folder=options.results)
+    md = write_results(name, title, body, command_line(script, argv), line, summary, folder=options.results)
     log(f"tables in {md}")
     return md
 

@@ -163,8 +163,9 @@ def read_summary(name: str, folder: str | Path | None = None) -> dict:
 
 def headline_table(folder: str | Path | None = None) -> str:
     """The README's headline table, from docs/results/eval_real.json (held-out quality, the
-    default: weights and Misc prior chosen per fold on the other folds) and
-    docs/results/bench_run.json (speed), with the command and date of each."""
+    default: weights and Misc prior chosen per fold on the other folds), ensemble.json where it
+    holds the same default (what the training seed alone moves: :func:`seed_spread`) and
+    bench_run.json (speed), with the command and date of each."""
     ev = read_summary("eval_real", folder)
     s = ev["summary"]
     f2 = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
@@ -186,6 +187,9 @@ def headline_table(folder: str | Path | None = None) -> str:
     rows.append(f"| false alarms per scan, camera's view / all round | **{f2(s.get('fa_camera_per_scan'))}** "
                 f"({scans.get('camera', 0)} scans) / {f2(s.get('fa_360_per_scan'))} ({scans.get('360', 0)} scans) "
                 f"| the same | {link} |")
+    spread = seed_spread(s, folder)
+    if spread:
+        rows.append(spread[0])
     rows.append(f"| Car BEV AP, moderate, R40 / R11 (boxes completed to the class's size) | "
                 f"{f1(s.get('car_bev_ap_r40'))} / {f1(s.get('car_bev_ap_r11'))} | the object frames | {link} |")
     lk = s.get("locked")
@@ -204,8 +208,34 @@ def headline_table(folder: str | Path | None = None) -> str:
         notes.append(f"Speed: `{b['command']}` ({b['date']}).")
     except ReportError:
         notes.append("Speed: not measured yet (`python scripts/bench/bench_run.py`).")
+    if spread:
+        notes.append(spread[1])
     notes.append("Written by `python scripts/eval/headline.py` from docs/results/; do not edit by hand.")
     return "\n".join(rows + [""] + notes)
+
+
+def seed_spread(headline: dict, folder: str | Path | None = None) -> tuple[str, str] | None:
+    """(the headline's row, its note) of what the PointNet's training seed alone moves, from
+    docs/results/ensemble.json (scripts/eval/ensemble.py); None without that file, or where its
+    default seed's figures are not the headline's (measured on another recipe or other data)."""
+    try:
+        ens = read_summary("ensemble", folder)
+    except ReportError:
+        return None
+    seeds = ens["summary"].get("seeds", {})
+    own = seeds.get(str(ens["summary"].get("default_seed")))
+    keys = ("objects", "named", "fa_camera_per_scan")
+    if len(seeds) < 2 or not own or any(round(own.get(k) or -1, 4) != round(headline.get(k) or -1, 4) for k in keys):
+        return None
+
+    def span(k, fmt):
+        lo, hi = min(v[k] for v in seeds.values()), max(v[k] for v in seeds.values())
+        return fmt(lo) if fmt(lo) == fmt(hi) else f"{fmt(lo)}-{fmt(hi)}"
+
+    row = (f"| ... what the training seed alone moves: found and named / false alarms per scan, camera's view | "
+           f"{span('named', str)} of {own['objects']} / {span('fa_camera_per_scan', lambda v: f'{v:.2f}')} | "
+           f"the same, PointNet seeds {', '.join(seeds)} | [ensemble](docs/results/ensemble.md) |")
+    return row, f"Seeds: `{ens['command']}` ({ens['date']})."
 
 
 def update_headline(readme: str | Path, table: str) -> bool:

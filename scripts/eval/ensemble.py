@@ -73,11 +73,16 @@ def main(argv=None) -> int:
     variants = [(f"seed {s} alone" + (" (the default)" if s == tr.seed else ""), p) for s, p in per_seed.items()]
     variants.append((f"geometric mean of seeds {', '.join(map(str, seeds))}",
                      {k: geometric_mean([per_seed[s][k] for s in seeds]) for k in per_seed[seeds[0]]}))
-    lines = []
+    lines, summaries = [], []
     for name, probs in variants:
         both = nested_weights(real, probs, shape)[0]
         s = headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds)
         lines.append(summary_line(name, s))
+        summaries.append(s)
+    keep = ("objects", "named", "fa_camera_per_scan", "car_bev_ap_r40")
+    # the seeds' spread, which the README's headline shows beside the default seed's figures
+    summary = {"default_seed": tr.seed, "seeds": {str(s): {k: summaries[i].get(k) for k in keep}
+                                                  for i, s in enumerate(seeds)}}
     ms = pointnet_ms(real)
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its trees "
@@ -88,7 +93,7 @@ def main(argv=None) -> int:
         f"{sum(d.source == 'object' for d in real)} frames, one thread, best of 5): each network more adds that "
         "to a scan."])
     er.report_variant(a, data, "ensemble", "Several PointNets averaged, held out", body,
-                      "scripts/eval/ensemble.py", argv)
+                      "scripts/eval/ensemble.py", argv, summary)
     return 0
 
 

@@ -4,8 +4,10 @@
     python scripts/eval/headline.py               # write from docs/results/eval_real.json and bench_run.json
 
 The table (delis.experiments.report.headline_table): Car, Pedestrian and Cyclist found and named,
-held out, false alarms per scan (camera's view, 360 degrees), Car BEV AP and the speed of
-`delis run`, each with the command and date that measured it. It replaces what lies between
+held out, false alarms per scan (camera's view, 360 degrees), what the training seed alone
+moves of them (docs/results/ensemble.json, from scripts/eval/ensemble.py, shown only while its
+default seed's figures are the headline's), Car BEV AP and the speed of `delis run`, each with
+the command and date that measured it. It replaces what lies between
 ``<!-- headline:start -->`` and ``<!-- headline:end -->`` in README.md and fails if they are missing.
 """
 

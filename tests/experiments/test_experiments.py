@@ -267,6 +267,16 @@ def test_headline_goes_between_the_markers_or_fails(tmp_path):
     row = [r for r in headline_table(tmp_path).splitlines() if "the locked drive" in r]
     assert len(row) == 1 and "78% (7/9), 1.00 false alarms" in row[0] and "67% (6/9), 0.00" in row[0]
     assert "drive_x, 1 scan(s)" in row[0]
+    assert "training seed" not in headline_table(tmp_path)   # no ensemble.json
+    seeds = {"1": {"objects": 10, "named": 8, "fa_camera_per_scan": 0.25},
+             "2": {"objects": 10, "named": 7, "fa_camera_per_scan": 0.375}}
+    write_results("ensemble", "t", "b", "python scripts/eval/ensemble.py", "d",
+                  {"default_seed": 1, "seeds": seeds}, folder=tmp_path)
+    row = [r for r in headline_table(tmp_path).splitlines() if "training seed" in r]
+    assert len(row) == 1 and "7-8 of 10 / 0.25-0.38" in row[0] and "seeds 1, 2" in row[0]
+    write_results("ensemble", "t", "b", "python scripts/eval/ensemble.py", "d",   # another recipe's seeds
+                  {"default_seed": 2, "seeds": seeds}, folder=tmp_path)
+    assert "training seed" not in headline_table(tmp_path)
     readme = tmp_path / "README.md"
     readme.write_text("# delis\n\n<!-- headline:start -->\nstale\n<!-- headline:end -->\n\nmore\n")
     assert update_headline(readme, table)
