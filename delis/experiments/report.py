@@ -224,8 +224,11 @@ def seed_spread(headline: dict, folder: str | Path | None = None) -> tuple[str, 
         return None
     seeds = ens["summary"].get("seeds", {})
     own = seeds.get(str(ens["summary"].get("default_seed")))
-    keys = ("objects", "named", "fa_camera_per_scan")
-    if len(seeds) < 2 or not own or any(round(own.get(k) or -1, 4) != round(headline.get(k) or -1, 4) for k in keys):
+    def same(a, b):
+        return a is not None and b is not None and abs(a - b) < 1e-6
+
+    if len(seeds) < 2 or not own or not all(same(own.get(k), headline.get(k))
+                                            for k in ("objects", "named", "fa_camera_per_scan")):
         return None
 
     def span(k, fmt):
