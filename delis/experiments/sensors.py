@@ -221,18 +221,12 @@ def gap_table(results: dict, real: dict | None = None) -> str:
     if real:
         lines += ["", "| real KITTI labels (by view) | class | " + " | ".join(f"gap {b}: share" for b in bands) + " |",
                   "|---|---|" + "---:|" * len(bands)]
-        total = {c: defaultdict(int) for c in ("Pedestrian", "Cyclist")}
-        rows = [*real.items(), ("all", total)]
-        for per in real.values():
-            for c in total:
-                for k, v in per.get(c, {}).items():
-                    total[c][k] += v
-        for src, per in rows:
+        for src, per in [*((s, [p]) for s, p in real.items()), ("all", list(real.values()))]:
             for c in ("Pedestrian", "Cyclist"):
-                d = per.get(c, {})
-                if d.get("n"):
+                n = total(per, c)
+                if n:
                     lines.append(f"| {src} | {c} | " + " | ".join(
-                        pct({"n": d["n"], "found": d.get(f"n {b}", 0)}, "found") for b in bands) + " |")
+                        pct({"n": n, "found": band_counts(per, c, b, "n")[0]}, "found") for b in bands) + " |")
     return "\n".join(lines)
 
 
