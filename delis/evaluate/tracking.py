@@ -66,23 +66,41 @@ def gt_track_ids(ds, i: int, scan) -> np.ndarray | None:
 
 # --- namings -----------------------------------------------------------------------------------
 
-def track_namings(frames: list[dict]) -> None:
+def track_namings(frames: list[dict], cfg=None) -> None:
     """Add ``online`` and ``offline`` class ids (K,) to each frame record of one sequence (in time
-    order; each with ``track_ids``, ``class_scores``, ``n_points``), by the tracker's rule."""
-    from ..track.tracker import online_probs, view_weight
+    order; each with ``track_ids``, ``class_scores``, ``n_points``, ``class_names``), by the
+    tracker's rule (:func:`delis.track.tracker.online_classes`, with ``cfg`` a
+    :class:`~delis.track.tracker.TrackConfig`, default the shipped one)."""
+    from ..track.tracker import TrackConfig, online_classes, online_probs, sure_classes, view_weight
 
+    cfg = cfg or TrackConfig()
+    names = list(frames[0]["class_names"]) if frames else []
+    misc = names.index("Misc") if "Misc" in names else None
     sums: dict[int, np.ndarray] = {}
     weights: dict[int, float] = {}
+    sure_n: dict[int, np.ndarray] = {}
+    sure_p: dict[int, np.ndarray] = {}
     for f in frames:
         w = view_weight(f["n_points"])
-        online = np.zeros(len(w), np.int64)
+        if not len(w):
+            f["online"] = np.zeros(0, np.int64)
+            continue
+        P = np.asarray(f["class_scores"], np.float64).reshape(len(w), -1)
+        sure = sure_classes(P, misc, cfg.keep_prob)
+        mix = np.zeros_like(P)
+        counts, totals = np.zeros_like(P), np.zeros_like(P)
         for k, t in enumerate(f["track_ids"]):
-            p = np.asarray(f["class_scores"][k], np.float64)
             t = int(t)
-            sums[t] = w[k] * p + sums.get(t, 0.0)
+            sums[t] = w[k] * P[k] + sums.get(t, 0.0)
             weights[t] = w[k] + weights.get(t, 0.0)
-            online[k] = int(online_probs(sums[t] / weights[t], p).argmax())
-        f["online"] = online
+            n_t = sure_n.setdefault(t, np.zeros(P.shape[1]))
+            p_t = sure_p.setdefault(t, np.zeros(P.shape[1]))
+            if sure[k] >= 0:
+                n_t[sure[k]] += 1
+                p_t[sure[k]] += P[k, sure[k]]
+            mix[k] = online_probs(sums[t] / weights[t], P[k])
+            counts[k], totals[k] = n_t, p_t
+        f["online"] = online_classes(mix, P, counts, totals, cfg.keep_floor)[0]
     for f in frames:
         f["offline"] = np.array([int(sums[int(t)].argmax()) for t in f["track_ids"]], np.int64)
 

@@ -260,6 +260,9 @@ def tracking_run(data: Loaded, recipe: EvalRecipe, held: Predictions, root, say)
         return {}
     say("\n### Sequences: every scan tracked by `delis track` with its fold's models, weights and prior (online; "
         "the offline naming from the same tracks)\n")
+    say("The online rule's two settings (`TrackConfig.keep_prob`, `keep_floor`) were chosen on these sequences "
+        "together, so its column is in sample; held out, each sequence's rule chosen on the other two: "
+        "online_rules.md.\n")
     say("\n".join(naming_table(rows)))
     return {name: {"fold": m.fold, "weights": list(m.weights), "prior": m.prior, "found_named": fn}
             for name, m, fn in rows}

@@ -1,11 +1,12 @@
 """Online naming rules for tracks, compared held out (``scripts/eval/online_rules.py``).
 
 ``delis track`` names a cluster online by its track's scans so far (:func:`delis.track.tracker.
-online_probs`). Here a family of other rules is run on the same recorded tracks, read from ``delis
+online_classes`). Here a family of rules is run on the same recorded tracks, read from ``delis
 track`` outputs made with each sequence's own fold models (:mod:`.heldout_tracking`), and one rule is
 chosen per sequence on the *other* sequences (:func:`nested_choice`). A rule sees, view by view in
 time order, the view's class probabilities and point count, and keeps what it likes per track; it
-returns the view's class. Nothing here is on the shipped path.
+returns the view's class. Nothing here is on the shipped path; the shipped rule is one of the family
+(:data:`SHIPPED` names it), chosen on the three labelled sequences together on 2026-12-24.
 """
 
 from __future__ import annotations
@@ -55,9 +56,19 @@ def sticky(tau: float, k: int) -> Rule:
     return rule
 
 
-def sticky_else_shipped(tau: float, k: int) -> Rule:
-    """:func:`sticky`, but before a name is kept the shipped rule (:func:`delis.track.tracker.online_probs`:
-    half the track's ``sqrt(n)``-weighted mean so far, half the view) instead of the view alone."""
+def half_and_half(state: dict, p: np.ndarray, n: int, misc: int) -> int:
+    """:func:`delis.track.tracker.online_probs` (half the track's ``sqrt(n)``-weighted mean so far,
+    half the view): ``delis track``'s online rule until 2026-12-24."""
+    from ..track.tracker import online_probs, view_weight
+
+    w = float(view_weight(n))
+    state["w"] = state.get("w", 0.0) + w
+    state["p"] = state.get("p", 0.0) + w * p
+    return int(online_probs(state["p"] / state["w"], p).argmax())
+
+
+def sticky_else_half(tau: float, k: int) -> Rule:
+    """:func:`sticky`, but before a name is kept :func:`half_and_half` instead of the view alone."""
     from ..track.tracker import online_probs, view_weight
 
     def rule(state, p, n, misc):
@@ -66,6 +77,23 @@ def sticky_else_shipped(tau: float, k: int) -> Rule:
         state["p"] = state.get("p", 0.0) + w * p
         c = _kept_name(state, p, misc, tau, k)
         return int(online_probs(state["p"] / state["w"], p).argmax()) if c is None else c
+    return rule
+
+
+def sticky_while_plausible(tau: float, k: int, floor: float) -> Rule:
+    """:func:`sticky_else_half`, but a kept name holds only while the view itself gives that class a
+    probability of at least ``floor``; a view that rules the class out (a car's track that has passed
+    on to a pole, say) is named by :func:`half_and_half`, and the name comes back with the next
+    plausible view. With ``delis track``'s settings (:class:`~delis.track.tracker.TrackConfig`'s
+    ``keep_prob`` and ``keep_floor``, one view) it is the shipped rule."""
+    from ..track.tracker import online_probs, view_weight
+
+    def rule(state, p, n, misc):
+        w = float(view_weight(n))
+        state["w"] = state.get("w", 0.0) + w
+        state["p"] = state.get("p", 0.0) + w * p
+        c = _kept_name(state, p, misc, tau, k)
+        return int(online_probs(state["p"] / state["w"], p).argmax()) if c is None or p[c] < floor else c
     return rule
 
 
@@ -81,16 +109,35 @@ def vote(tau: float, misc_tau: float) -> Rule:
     return rule
 
 
-SHIPPED = "shipped (half the track's mean, half the view)"
+def _sticky_name(tau: float, k: int, tail: str = "") -> str:
+    return f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}{tail}"
+
+
+def _while_name(tau: float, k: int, floor: float) -> str:
+    return _sticky_name(tau, k, f", else half and half, while the view gives it >= {floor:g}")
+
+
+def _shipped_name() -> str:
+    from ..track.tracker import TrackConfig
+
+    c = TrackConfig()
+    return f"shipped ({_while_name(c.keep_prob, 1, c.keep_floor)})"
+
+
+SHIPPED = _shipped_name()
+HALF = "half and half (the track's mean so far and the view; shipped until 2026-12-24)"
 
 
 def family() -> dict[str, Rule | None]:
     """The rules compared, by name; ``None`` is the shipped rule (:func:`track_namings`)."""
-    rules: dict[str, Rule | None] = {SHIPPED: None, "the view alone": single, "the track's mean": track_mean}
+    rules: dict[str, Rule | None] = {SHIPPED: None, "the view alone": single, HALF: half_and_half,
+                                     "the track's mean": track_mean}
     for tau, k in itertools.product((0.5, 0.6, 0.7, 0.8, 0.9), (1, 2, 3, 4)):
-        rules[f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}"] = sticky(tau, k)
+        rules[_sticky_name(tau, k)] = sticky(tau, k)
     for tau, k in itertools.product((0.5, 0.7, 0.9), (1, 2)):
-        rules[f"sticky: {k} view{'s' if k > 1 else ''} >= {tau:g}, else shipped"] = sticky_else_shipped(tau, k)
+        rules[_sticky_name(tau, k, ", else half and half")] = sticky_else_half(tau, k)
+    for tau, k, floor in itertools.product((0.5, 0.7, 0.9), (1, 2), (0.01, 0.05, 0.1)):
+        rules[_while_name(tau, k, floor)] = sticky_while_plausible(tau, k, floor)
     for tau, m in itertools.product((0.5, 0.7, 0.9), (0.5, 0.7, 0.9, 0.99)):
         rules[f"vote: >= {tau:g}, Misc >= {m:g}"] = vote(tau, m)
     return rules
@@ -125,6 +172,18 @@ def nested_choice(table: dict[tuple[str, str], dict], sequences: list[str], rule
                 best, key = r, (named, -fa)
         out[s] = best or SHIPPED
     return out
+
+
+def chosen_on_all(table: dict[tuple[str, str], dict], sequences: list[str], rules: list[str]) -> str:
+    """The rule :func:`nested_choice`'s criterion picks on all ``sequences`` together (what
+    ``delis track`` ships is chosen so; its held-out figures are :func:`nested_choice`'s)."""
+    best, key = SHIPPED, None
+    for r in rules:
+        named = sum(table[(s, r)]["online"] for s in sequences)
+        fa = sum(table[(s, r)]["false_alarms"]["online"] for s in sequences)
+        if fa <= sum(table[(s, r)]["false_alarms"]["single"] for s in sequences) and (key is None or (named, -fa) > key):
+            best, key = r, (named, -fa)
+    return best
 
 
 def evidence(frames: list[dict], tau: float = 0.9) -> dict:

@@ -64,7 +64,8 @@ class SequenceTracker:
             raise ValueError("tracking needs classified segments (class_scores)")
         if self.tracker is None:
             self.class_names = [str(c) for c in segs.class_names]
-            self.tracker = Tracker(len(self.class_names), self.cfg)
+            misc = self.class_names.index("Misc") if "Misc" in self.class_names else None
+            self.tracker = Tracker(len(self.class_names), self.cfg, misc)
         boxes = np.asarray(segs.boxes, np.float64).reshape(-1, 7)
         centres = world_xy(pose, boxes[:, :3])
         res = self.tracker.step(centres, segs.n_points, segs.class_scores, boxes[:, 3:6],

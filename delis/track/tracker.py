@@ -19,10 +19,15 @@ Every cluster of every scan gets a track id. The rule, per scan:
    ended; its id is never used again.
 
 Naming by the track: each view adds its class probabilities to the track, weighted by
-``sqrt(n_points)`` (a near, dense view counts more than a far sparse one). Online, a cluster's
-class and score come from the track's weighted mean probabilities over its scans so far (what a
-car driving would know) averaged half and half with the view's own (:func:`online_probs`);
-offline (:meth:`Tracker.offline_classes`) from the weighted mean over the whole track.
+``sqrt(n_points)`` (a near, dense view counts more than a far sparse one). Online (what a car
+driving would know), a track **keeps a sure name**: once one of its views so far named Car,
+Pedestrian or Cyclist with probability >= :attr:`TrackConfig.keep_prob` (the class with most such
+views), its later views take that name, while each gives it at least :attr:`TrackConfig.keep_floor`
+(a view that rules it out, a car's track that has passed on to a pole, is named as below). Before
+that, or for such a view, the class comes from the track's weighted mean probabilities so far
+averaged half and half with the view's own (:func:`online_probs`). :func:`online_classes` is the
+rule; ``delis eval`` applies the same one to recorded tracks. Offline
+(:meth:`Tracker.offline_classes`) the class comes from the weighted mean over the whole track.
 """
 
 from __future__ import annotations
@@ -40,11 +45,44 @@ def view_weight(n_points) -> np.ndarray:
 
 
 def online_probs(track_mean: np.ndarray, view_probs: np.ndarray) -> np.ndarray:
-    """(K, C) the online naming of each view: the mean of its track's probabilities so far (this view
-    included, :func:`view_weight`-weighted) and the view's own, half and half. Chosen on tracking
-    sequence 0000 among seven rules (docs/results/tracking.md); the track's mean alone lets a long
-    far, sparse start (named Misc) hold a near object's name back for many scans."""
+    """(K, C) each view's online probabilities where its track keeps no sure name (see
+    :func:`online_classes`): the mean of its track's probabilities so far (this view included,
+    :func:`view_weight`-weighted) and the view's own, half and half. Chosen on tracking sequence 0000
+    among seven rules (docs/results/tracking.md); the track's mean alone lets a long far, sparse
+    start (named Misc) hold a near object's name back for many scans."""
     return 0.5 * (np.asarray(track_mean, np.float64) + np.asarray(view_probs, np.float64))
+
+
+def sure_classes(probs: np.ndarray, misc: int | None, keep_prob: float) -> np.ndarray:
+    """(K,) the class each view names surely enough for its track to keep (its most probable class
+    other than ``misc``, where that reaches ``keep_prob``), or -1."""
+    if not len(probs):
+        return np.zeros(0, np.int64)
+    q = np.array(probs, np.float64, copy=True).reshape(len(probs), -1)
+    if misc is not None and q.shape[1] > 1:
+        q[:, misc] = -1.0
+    c = q.argmax(1) if len(q) else np.zeros(0, np.int64)
+    return np.where(q[np.arange(len(q)), c] >= keep_prob, c, -1).astype(np.int64)
+
+
+def online_classes(mix: np.ndarray, probs: np.ndarray, sure_counts: np.ndarray, sure_sums: np.ndarray,
+                   keep_floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """The online names of K views: ``mix`` (K, C) :func:`online_probs`, ``probs`` (K, C) the views'
+    own, ``sure_counts`` / ``sure_sums`` (K, C) each view's track's count of sure views per class so
+    far (this view counted) and the sum of their probabilities of it. A track with a sure view keeps
+    the class with most of them, with the mean probability those views gave it as the score, while
+    the view gives it >= ``keep_floor``; otherwise the class and score are ``mix``'s.
+    Returns (class ids (K,), scores (K,))."""
+    K = len(mix)
+    rows = np.arange(K)
+    cls = mix.argmax(1) if K else np.zeros(0, np.int64)
+    score = mix[rows, cls] if K else np.zeros(0)
+    if K:
+        kept = sure_counts.argmax(1)
+        keep = (sure_counts[rows, kept] >= 1) & (probs[rows, kept] >= keep_floor)
+        cls = np.where(keep, kept, cls)
+        score = np.where(keep, sure_sums[rows, kept] / np.maximum(sure_counts[rows, kept], 1), score)
+    return cls.astype(np.int64), score
 
 
 @dataclass(frozen=True)
@@ -62,6 +100,12 @@ class TrackConfig:
     max_age: a track missed in more than this many consecutive scans dies.
     min_hits: a track is confirmed (written to the KITTI tracking files) once matched this often.
     moving_speed: a track faster than this (m/s, world frame) takes its heading from its motion.
+    keep_prob: a view that names a class other than Misc with at least this probability gives its
+        track that name to keep, online (see the module docstring).
+    keep_floor: a kept name holds for a view that gives it at least this probability.
+    Both naming settings were chosen on the three labelled sequences together, among the rules of
+    docs/results/online_rules.md (which also gives their figures held out, each sequence's rule
+    chosen on the other two).
     """
 
     dt: float = 0.1
@@ -74,17 +118,21 @@ class TrackConfig:
     max_age: int = 2
     min_hits: int = 2
     moving_speed: float = 2.0
+    keep_prob: float = 0.7
+    keep_floor: float = 0.01
 
 
 class Tracker:
     """The tracks of one sequence. ``step`` once per scan, in time order.
 
-    n_classes: C, the length of the probability vectors the clusters carry.
+    n_classes: C, the length of the probability vectors the clusters carry; misc: the index of the
+    class a track never keeps as a sure name (Misc), or None.
     """
 
-    def __init__(self, n_classes: int, cfg: TrackConfig = TrackConfig()):
+    def __init__(self, n_classes: int, cfg: TrackConfig = TrackConfig(), misc: int | None = None):
         self.cfg = cfg
         self.C = int(n_classes)
+        self.misc = misc
         self.X = np.zeros((0, 4))
         self.P = np.zeros((0, 4, 4))
         self.ids = np.zeros(0, np.int64)
@@ -92,6 +140,8 @@ class Tracker:
         self.misses = np.zeros(0, np.int64)
         self.sum_w = np.zeros(0)
         self.sum_wp = np.zeros((0, self.C))
+        self.sure_n = np.zeros((0, self.C))
+        self.sure_p = np.zeros((0, self.C))
         self.best_n = np.zeros(0, np.int64)
         self.best_size = np.zeros((0, 3))
         self.next_id = 0
@@ -169,6 +219,8 @@ class Tracker:
             self.misses = np.concatenate([self.misses, np.zeros(m, np.int64)])
             self.sum_w = np.concatenate([self.sum_w, np.zeros(m)])
             self.sum_wp = np.concatenate([self.sum_wp, np.zeros((m, self.C))])
+            self.sure_n = np.concatenate([self.sure_n, np.zeros((m, self.C))])
+            self.sure_p = np.concatenate([self.sure_p, np.zeros((m, self.C))])
             self.best_n = np.concatenate([self.best_n, np.zeros(m, np.int64)])
             self.best_size = np.concatenate([self.best_size, np.zeros((m, 3))])
             track_of[new] = start + np.arange(m)
@@ -179,11 +231,15 @@ class Tracker:
         denser = n > self.best_n[track_of]
         self.best_n[track_of[denser]] = n[denser].astype(np.int64)
         self.best_size[track_of[denser]] = sizes[denser]
+        sure = sure_classes(probs, self.misc, cfg.keep_prob)
+        s = sure >= 0
+        np.add.at(self.sure_n, (track_of[s], sure[s]), 1.0)
+        np.add.at(self.sure_p, (track_of[s], sure[s]), probs[s, sure[s]])
         mean = self.sum_wp[track_of] / self.sum_w[track_of][:, None] if K else np.zeros((0, self.C))
-        mean = online_probs(mean, probs)
-        cls = mean.argmax(1) if K else np.zeros(0, np.int64)
+        cls, score = online_classes(online_probs(mean, probs), probs, self.sure_n[track_of], self.sure_p[track_of],
+                                    cfg.keep_floor)
         out = {"track_ids": self.ids[track_of].copy(), "class_ids": cls.astype(np.int32),
-               "scores": mean[np.arange(K), cls].astype(np.float32) if K else np.zeros(0, np.float32),
+               "scores": score.astype(np.float32),
                "hits": self.hits[track_of].copy(),
                "confirmed": (self.hits[track_of] >= cfg.min_hits) | (self.scans <= cfg.min_hits),
                "velocity": self.X[track_of, 2:4].copy(), "best_size": self.best_size[track_of].copy()}
@@ -192,7 +248,8 @@ class Tracker:
         # deaths
         alive = self.misses <= cfg.max_age
         if not alive.all():
-            for name in ("X", "P", "ids", "hits", "misses", "sum_w", "sum_wp", "best_n", "best_size"):
+            for name in ("X", "P", "ids", "hits", "misses", "sum_w", "sum_wp", "sure_n", "sure_p", "best_n",
+                         "best_size"):
                 setattr(self, name, getattr(self, name)[alive])
         return out
 

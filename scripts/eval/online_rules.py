@@ -20,7 +20,7 @@ from pathlib import Path
 from delis.evaluate.tracking import read_sequences
 from delis.experiments import eval_real as er
 from delis.experiments.heldout_tracking import sequence_label, sequence_models, track
-from delis.experiments.online_rules import SHIPPED, apply, evidence, family, nested_choice
+from delis.experiments.online_rules import HALF, SHIPPED, apply, chosen_on_all, evidence, family, nested_choice
 
 
 def cell(fn: dict) -> str:
@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     seqs = list(frames)
     table = {(s, r): apply(frames[s], rule) for s in seqs for r, rule in rules.items()}
     chosen = nested_choice(table, seqs, list(rules))
+    every = chosen_on_all(table, [s for s in seqs], [r for r in rules if r != SHIPPED])
     lines = [
         "Each rule names a cluster online from its track's views so far (the view's class probabilities and point "
         "count, in time order), on the tracks that `delis track` made of each sequence with the models of the "
@@ -58,18 +59,29 @@ def main(argv=None) -> int:
         "those with no more false alarms there than the view alone (ties: fewer false alarms, then the shipped "
         "rule).", "",
         "| sequence | views | scans | rule chosen on the other two | named / false alarms | the view alone "
-        "| shipped online rule |", "|---|---:|---:|---|---|---|---|"]
+        "| shipped online rule | the rule before it (half and half) |", "|---|---:|---:|---|---|---|---|---|"]
     for s in seqs:
         fn = table[(s, SHIPPED)]
         lines.append(f"| {s} | {fn['objects']} | {fn['scans']} | {chosen[s]} | {cell(table[(s, chosen[s])])} | "
-                     f"{cell(table[(s, 'the view alone')])} | {cell(fn)} |")
+                     f"{cell(table[(s, 'the view alone')])} | {cell(fn)} | {cell(table[(s, HALF)])} |")
     def total(rule_of) -> str:
         fns = [table[(s, rule_of(s))] for s in seqs]
         return f"{sum(f['online'] for f in fns)} with {sum(f['false_alarms']['online'] for f in fns)} false alarms"
 
     views = sum(table[(s, SHIPPED)]["objects"] for s in seqs)
     lines += ["", f"All three together, of {views} views: the chosen rules name {total(chosen.get)}, the shipped "
-              f"rule {total(lambda s: SHIPPED)}, the view alone {total(lambda s: 'the view alone')}."]
+              f"rule {total(lambda s: SHIPPED)}, the rule before it {total(lambda s: HALF)}, the view alone "
+              f"{total(lambda s: 'the view alone')}.", "",
+              f"The same criterion on all three sequences together picks: {every}"
+              + (" (the shipped rule; `delis track`'s `TrackConfig.keep_prob` and `keep_floor` were set so on "
+                 "2026-12-24, in sample: the held-out figures are the chosen rules' above)." if
+                 table[(seqs[0], every)] == table[(seqs[0], SHIPPED)] and all(
+                     table[(s, every)] == table[(s, SHIPPED)] for s in seqs) else
+                 " (not the shipped rule).") + " The rules that hold a kept name only while the view gives it "
+              "a little probability were added to the family on 2026-12-24, after a look at raw drive 0001's "
+              "tracks: of the false alarms that keeping a name added there, most came from one background track "
+              "that passed from a car-shaped cluster on to a hedge and a pole, whose views gave Car next to "
+              "nothing."]
     lines += ["", "Every rule on every sequence (a look at the reported sequences, not a choice):", "",
               "| rule | " + " | ".join(seqs) + " |", "|---|" + "---|" * len(seqs)]
     lines += [f"| {r} | " + " | ".join(cell(table[(s, r)]) for s in seqs) + " |" for r in rules]

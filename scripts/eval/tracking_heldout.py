@@ -82,8 +82,11 @@ def main(argv=None) -> int:
         "none, `--odometry auto`'s clusters, the sensor frame (`--odometry none`) and KISS-ICP. Objects of >= 20 points within 40 m in the camera's view; found: the best cluster's "
         "point IoU >= 0.5; named: that cluster has the object's class (single scan, the track online, the track "
         "offline: one online run gives all three). False alarms: background clusters in the camera's view within "
-        "40 m named Car, Pedestrian or Cyclist. Nothing in the tracker or the naming rule was chosen on these "
-        "figures (docs/results/tracking.md says how its settings were set).", "",
+        "40 m named Car, Pedestrian or Cyclist. Nothing in the tracker was chosen on these figures "
+        "(docs/results/tracking.md says how its settings were set), but the online naming rule was: its two "
+        "settings (`TrackConfig.keep_prob`, `keep_floor`) were chosen on these three sequences together on "
+        "2026-12-24, so the online columns are in sample. Held out, each sequence's rule chosen on the other two: "
+        "docs/results/online_rules.md.", "",
         *naming_table([(n, m, r['found_named']) for n, m, r in naming]), "", "By class:", "", *class_rows(naming), "",
         "Multi-object tracking (TrackEval), confirmed named tracks against the labelled tracks; Van (for Car), "
         "DontCare boxes and objects under 20 points or beyond 40 m are ignored regions; ID switches per track = "

@@ -630,10 +630,21 @@ def test_online_rules_name_tracks_by_their_views_so_far():
     # the car keeps its name from the near view on (2 of 3) and the background track keeps Car (3 alarms)
     assert (keep["online"], keep["false_alarms"]["online"]) == (2, 3)
     assert R.apply(_track_frames(), rules["sticky: 2 views >= 0.9"])["online"] == 1
-    keep_else = R.apply(_track_frames(), rules["sticky: 1 view >= 0.9, else shipped"])
+    keep_else = R.apply(_track_frames(), rules["sticky: 1 view >= 0.9, else half and half"])
     assert (keep_else["online"], keep_else["false_alarms"]["online"]) == (2, 3)
-    # before a name is kept it names as the shipped rule does, not as the view alone
-    rule, state = R.sticky_else_shipped(0.9, 1), {}
+    # the shipped rule is the family's sticky rule at delis track's settings, and the rule it
+    # replaced keeps no name: the background track's sure Car is its first view only
+    assert shipped == R.apply(_track_frames(), rules["sticky: 1 view >= 0.7, else half and half, "
+                                                     "while the view gives it >= 0.01"])
+    half = R.apply(_track_frames(), rules[R.HALF])
+    assert (half["online"], half["false_alarms"]["online"]) == (1, 1)
+    # a kept name gives way where the view rules it out, and comes back after
+    plaus = R.sticky_while_plausible(0.9, 1, 0.05)
+    st = {}
+    assert [plaus(st, np.array(p), 100, 3) for p in ([0.95, 0, 0, 0.05], [0.01, 0, 0, 0.99],
+                                                     [0.1, 0, 0, 0.9])] == [0, 3, 0]
+    # before a name is kept it names as the old shipped rule did (half and half), not as the view alone
+    rule, state = R.sticky_else_half(0.9, 1), {}
     assert rule(state, np.array([0.1, 0, 0, 0.9]), 400, 3) == 3
     assert rule(state, np.array([0.6, 0, 0, 0.4]), 20, 3) == 3 and R.single({}, np.array([0.6, 0, 0, 0.4]), 20, 3) == 0
     assert rule(state, np.array([0.95, 0, 0, 0.05]), 20, 3) == 0 and rule(state, np.array([0, 0, 0, 1.0]), 400, 3) == 0

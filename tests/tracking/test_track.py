@@ -159,6 +159,32 @@ def test_track_naming_outvotes_a_bad_view():
     assert res["confirmed"][0]
 
 
+def test_a_track_keeps_a_sure_name_online_while_its_views_allow_it():
+    """Online, one sure view (>= keep_prob) names the track; far, sparse views that lean Misc keep
+    it, a view that rules it out (the track passed on to a pole) does not, and Misc is never kept.
+    ``delis eval`` recomputes the same namings from the recorded probabilities."""
+    from delis.evaluate.tracking import track_namings
+    from delis.track import Tracker
+
+    P = np.array([[0.3, 0.1, 0.6],      # far: Misc
+                  [0.8, 0.1, 0.1],      # near: surely a car (kept from here)
+                  [0.2, 0.1, 0.7],      # far again: Misc, but keeps Car
+                  [0.005, 0.0, 0.995],  # rules Car out: half and half (Misc)
+                  [0.1, 0.1, 0.8]])     # plausible again: Car
+    n = np.array([30, 300, 40, 40, 40])
+    tr = Tracker(3, misc=2)
+    got = [tr.step(np.array([[10.0 + 0.2 * t, 0.0], [-20.0, 5.0]]), np.array([n[t], 50]),
+                   np.array([P[t], [0.0, 0.0, 1.0]])) for t in range(5)]
+    assert [int(r["class_ids"][0]) for r in got] == [2, 0, 0, 2, 0]
+    assert [int(r["class_ids"][1]) for r in got] == [2] * 5            # a sure Misc is not kept
+    assert got[2]["scores"][0] == pytest.approx(0.8)                    # the kept name's sure views' mean
+    frames = [{"class_names": ["Car", "Pedestrian", "Misc"], "track_ids": r["track_ids"],
+               "n_points": np.array([n[t], 50]), "class_scores": np.array([P[t], [0.0, 0.0, 1.0]])}
+              for t, r in enumerate(got)]
+    track_namings(frames)
+    assert [f["online"].tolist() for f in frames] == [r["class_ids"].tolist() for r in got]
+
+
 def test_tracks_confirm_after_min_hits_not_before():
     from delis.track import Tracker, TrackConfig
 
