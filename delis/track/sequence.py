@@ -3,10 +3,10 @@
 ``add(segments, pose)`` once per scan in time order returns the segments with ``track_ids`` set,
 ``class_ids``/``scores`` the track's (online) and the scan's own in ``single_class_ids`` /
 ``single_scores``. Boxes follow the track's class: a cluster whose track is named otherwise than
-the scan named it gets that class's box (:func:`delis.boxes.fit_named_boxes`); a named track
-keeps the box size of its densest view; and a track that moves (world frame, so only with poses)
-takes its heading from its motion: the L-shape heading where it agrees within 30 degrees (its
-sense turned to the motion's), otherwise the motion's own.
+the scan named it gets that class's box (:func:`delis.boxes.fit_named_boxes`); a named track keeps
+the box size of its densest view that the scan named so; and a track that moves (world frame, so
+only with poses) takes its heading from its motion: the L-shape heading where it agrees within 30
+degrees (its sense turned to the motion's), otherwise the motion's own.
 """
 
 from __future__ import annotations
@@ -68,14 +68,18 @@ class SequenceTracker:
             self.tracker = Tracker(len(self.class_names), self.cfg, misc)
         boxes = np.asarray(segs.boxes, np.float64).reshape(-1, 7)
         centres = world_xy(pose, boxes[:, :3])
+        # a box's size is of the class the scan named it (Car, Pedestrian, Cyclist); a Misc cluster's
+        # fitted box is no car's size
+        own = np.asarray(segs.class_ids, np.int64)
+        sized = np.array([self.class_names[c] in NAMED for c in own], bool)
         res = self.tracker.step(centres, segs.n_points, segs.class_scores, boxes[:, 3:6],
-                                np.hypot(boxes[:, 0], boxes[:, 1]))
+                                np.hypot(boxes[:, 0], boxes[:, 1]), np.where(sized, own, -1))
         out = rename(segs, res["class_ids"], res["scores"])
         out.track_ids = res["track_ids"].astype(np.int64)
         out.pose = None if pose is None else np.asarray(pose, np.float64)
         b = np.asarray(out.boxes, np.float64)
         named = np.array([self.class_names[c] in NAMED for c in out.class_ids], bool)
-        # size from the track's densest view
+        # size from the track's densest view named its class
         big = named & (res["best_size"][:, 0] > 0)
         b[big, 3:6] = res["best_size"][big]
         # heading from the motion, where the track moves (world frame only)

@@ -142,8 +142,8 @@ class Tracker:
         self.sum_wp = np.zeros((0, self.C))
         self.sure_n = np.zeros((0, self.C))
         self.sure_p = np.zeros((0, self.C))
-        self.best_n = np.zeros(0, np.int64)
-        self.best_size = np.zeros((0, 3))
+        self.best_n = np.zeros((0, self.C), np.int64)      # per class: the densest view's points
+        self.best_size = np.zeros((0, self.C, 3))          # and its box size
         self.next_id = 0
         self.scans = 0
         #: track id -> (sum of weights, weighted sum of probabilities (C,)), for every track ever
@@ -153,17 +153,21 @@ class Tracker:
         return len(self.ids)
 
     def step(self, centres: np.ndarray, n_points: np.ndarray, probs: np.ndarray,
-             sizes: np.ndarray | None = None, ranges: np.ndarray | None = None) -> dict:
+             sizes: np.ndarray | None = None, ranges: np.ndarray | None = None,
+             size_classes: np.ndarray | None = None) -> dict:
         """One scan's clusters -> their tracks.
 
         centres: (K, 2) box centres in the tracking frame; n_points: (K,); probs: (K, C) class
-        probabilities; sizes: (K, 3) box ``l w h`` (kept from each track's densest view);
+        probabilities; sizes: (K, 3) box ``l w h``, each of the class ``size_classes`` (K,) gives (-1:
+        a size of no class, a Misc cluster's fitted box; default: each view's most probable class),
+        kept per class from each track's densest view of that class;
         ranges: (K,) distance from the sensor, metres (for the measurement noise; default 0).
 
         Returns arrays (K,): ``track_ids``, ``class_ids`` (online: the track's class so far),
         ``scores`` (the track's mean probability of that class), ``hits`` (scans the track has
         been matched in, this one included), ``confirmed`` (bool), ``velocity`` (K, 2) the track's
-        filtered velocity in the tracking frame, and ``best_size`` (K, 3).
+        filtered velocity in the tracking frame, and ``best_size`` (K, 3): the size of the densest view
+        of the track named as this cluster now is (zeros where none).
         """
         cfg = self.cfg
         Z = np.asarray(centres, np.float64).reshape(-1, 2)
@@ -221,16 +225,20 @@ class Tracker:
             self.sum_wp = np.concatenate([self.sum_wp, np.zeros((m, self.C))])
             self.sure_n = np.concatenate([self.sure_n, np.zeros((m, self.C))])
             self.sure_p = np.concatenate([self.sure_p, np.zeros((m, self.C))])
-            self.best_n = np.concatenate([self.best_n, np.zeros(m, np.int64)])
-            self.best_size = np.concatenate([self.best_size, np.zeros((m, 3))])
+            self.best_n = np.concatenate([self.best_n, np.zeros((m, self.C), np.int64)])
+            self.best_size = np.concatenate([self.best_size, np.zeros((m, self.C, 3))])
             track_of[new] = start + np.arange(m)
         # naming: every view adds its probabilities
         w = view_weight(n)
         np.add.at(self.sum_w, track_of, w)
         np.add.at(self.sum_wp, track_of, w[:, None] * probs)
-        denser = n > self.best_n[track_of]
-        self.best_n[track_of[denser]] = n[denser].astype(np.int64)
-        self.best_size[track_of[denser]] = sizes[denser]
+        sc = (probs.argmax(1) if K else np.zeros(0, np.int64)) if size_classes is None else \
+            np.asarray(size_classes, np.int64).reshape(K)
+        has = sc >= 0
+        denser = np.zeros(K, bool)
+        denser[has] = n[has] > self.best_n[track_of[has], sc[has]]
+        self.best_n[track_of[denser], sc[denser]] = n[denser].astype(np.int64)
+        self.best_size[track_of[denser], sc[denser]] = sizes[denser]
         sure = sure_classes(probs, self.misc, cfg.keep_prob)
         s = sure >= 0
         np.add.at(self.sure_n, (track_of[s], sure[s]), 1.0)
@@ -242,7 +250,7 @@ class Tracker:
                "scores": score.astype(np.float32),
                "hits": self.hits[track_of].copy(),
                "confirmed": (self.hits[track_of] >= cfg.min_hits) | (self.scans <= cfg.min_hits),
-               "velocity": self.X[track_of, 2:4].copy(), "best_size": self.best_size[track_of].copy()}
+               "velocity": self.X[track_of, 2:4].copy(), "best_size": self.best_size[track_of, cls].copy()}
         for j in np.unique(track_of):
             self.totals[int(self.ids[j])] = (float(self.sum_w[j]), self.sum_wp[j].copy())
         # deaths

@@ -185,6 +185,22 @@ def test_a_track_keeps_a_sure_name_online_while_its_views_allow_it():
     assert [f["online"].tolist() for f in frames] == [r["class_ids"].tolist() for r in got]
 
 
+def test_a_named_track_keeps_the_size_of_its_densest_view_of_that_class():
+    """A car kept from a sure view must not take the fitted size of a denser view named Misc (a
+    van's front seen closer, say): sizes are kept per class."""
+    from delis.track import Tracker
+
+    tr = Tracker(3, misc=2)
+    steps = [([0.9, 0.0, 0.1], 60, [4.1, 1.7, 1.5], 0),     # a sure car view, the car's size
+             ([0.3, 0.0, 0.7], 400, [2.7, 1.7, 1.8], -1),   # denser, named Misc: a fitted size of no class
+             ([0.4, 0.0, 0.6], 80, [3.0, 1.6, 1.5], -1)]
+    for t, (p, n, size, cls) in enumerate(steps):
+        res = tr.step(np.array([[12.0 + 0.1 * t, 3.0]]), np.array([n]), np.array([p]), np.array([size]),
+                      size_classes=np.array([cls]))
+        assert int(res["class_ids"][0]) == 0                       # the kept name
+        assert res["best_size"][0].tolist() == [4.1, 1.7, 1.5]     # and the car view's size, not the Misc view's
+
+
 def test_tracks_confirm_after_min_hits_not_before():
     from delis.track import Tracker, TrackConfig
 
