@@ -119,10 +119,12 @@ def sequence_models(recipe, data, held, root=None, log=None) -> list[tuple[FoldM
             for fold, inputs in sequence_inputs(real, root).items()]
 
 
-def track(models: FoldModels, source: str, out: Path, offline: bool = False, odometry: str = "auto") -> float:
-    """Run ``delis track SOURCE --out OUT`` with the fold's models (a fresh ``out``); returns its seconds."""
+def track(models: FoldModels, source: str, out: Path, offline: bool = False, odometry: str = "auto",
+          extra: tuple[str, ...] = ()) -> float:
+    """Run ``delis track SOURCE --out OUT`` with the fold's models (a fresh ``out``) and the options
+    ``extra``; returns its seconds."""
     cmd = [sys.executable, "-m", "delis", "track", source, "--out", str(out), "--no-jsonl", "--model",
-           str(models.checkpoint), "--odometry", odometry] + (["--offline"] if offline else [])
+           str(models.checkpoint), "--odometry", odometry] + (["--offline"] if offline else []) + list(extra)
     t = time.time()
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)

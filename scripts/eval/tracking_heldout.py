@@ -46,9 +46,16 @@ def mot_rows(rows) -> list[str]:
 
 
 def main(argv=None) -> int:
-    v = er.open_variant(__doc__, argv, lambda ap: ap.add_argument(
-        "--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows"))
+    def extra(ap):
+        ap.add_argument("--no-kiss-icp", dest="kiss", action="store_false", help="skip the KISS-ICP rows")
+        ap.add_argument("--track-option", action="append", default=[], metavar="OPT",
+                        help="an option for every `delis track` run, e.g. --track-option=--resplit=0.5 (a variant: "
+                             "give --no-results or --results elsewhere)")
+
+    v = er.open_variant(__doc__, argv, extra)
     a, recipe, data, held = v.options, v.recipe, v.data, v.held
+    if a.track_option and not a.no_results and a.results is None:
+        sys.exit("tracking_heldout: --track-option measures a variant; give --no-results or --results DIR")
     kiss = a.kiss and importlib.util.find_spec("kiss_icp") is not None
     naming, mot, checks, seconds = [], [], [], []
     work = Path(tempfile.mkdtemp(prefix="delis_track_heldout_"))
@@ -63,7 +70,7 @@ def main(argv=None) -> int:
                         runs.append(("kiss-icp", False))
                 for odo, offline in runs:
                     out = work / f"{len(seconds)}"
-                    s = track(m, src, out, offline, odo)
+                    s = track(m, src, out, offline, odo, tuple(a.track_option))
                     rep = evaluate(src, out)["sequences"]
                     (seq_rep,) = rep.values()
                     name = f"{sequence_label(src)} ({motion_label(src, odo)})"
@@ -86,7 +93,8 @@ def main(argv=None) -> int:
         "(docs/results/tracking.md says how its settings were set), but the online naming rule was: its two "
         "settings (`TrackConfig.keep_prob`, `keep_floor`) were chosen on these three sequences together on "
         "2026-12-24, so the online columns are in sample. Held out, each sequence's rule chosen on the other two: "
-        "docs/results/online_rules.md.", "",
+        "docs/results/online_rules.md." + (f" A variant: every `delis track` run with {' '.join(a.track_option)}."
+                                           if a.track_option else ""), "",
         *naming_table([(n, m, r['found_named']) for n, m, r in naming]), "", "By class:", "", *class_rows(naming), "",
         "Multi-object tracking (TrackEval), confirmed named tracks against the labelled tracks; Van (for Car), "
         "DontCare boxes and objects under 20 points or beyond 40 m are ignored regions; ID switches per track = "
