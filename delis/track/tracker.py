@@ -87,7 +87,8 @@ def online_classes(mix: np.ndarray, probs: np.ndarray, sure_counts: np.ndarray, 
 
 @dataclass(frozen=True)
 class TrackConfig:
-    """Tracker settings (chosen a priori, not tuned on a reported drive; see docs/results/tracking.md).
+    """Tracker settings (the tracking ones chosen a priori, not tuned on a reported drive, see
+    docs/results/tracking.md; the two naming ones, last, were chosen on the labelled sequences).
 
     dt: seconds between scans (KITTI: 10 Hz).
     accel_std: the filter's process noise, m/s^2 of unmodelled acceleration.

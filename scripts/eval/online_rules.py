@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     seqs = list(frames)
     table = {(s, r): apply(frames[s], rule) for s in seqs for r, rule in rules.items()}
     chosen = nested_choice(table, seqs, list(rules))
-    every = chosen_on_all(table, [s for s in seqs], [r for r in rules if r != SHIPPED])
+    every = chosen_on_all(table, seqs, [r for r in rules if r != SHIPPED])
     lines = [
         "Each rule names a cluster online from its track's views so far (the view's class probabilities and point "
         "count, in time order), on the tracks that `delis track` made of each sequence with the models of the "
