@@ -122,6 +122,14 @@ def nested_weights(real, probs: dict, shape: dict):
     return out, chosen, choose_weights(real, combos, set(folds)), per_cluster
 
 
+def default_chain(real, probs: dict, shape: dict) -> dict:
+    """{scan: probabilities} of eval_real's default chain from the PointNet's ``probs`` and the
+    trees' ``shape``: the PointNet's weight chosen per fold on the other folds
+    (:func:`nested_weights`), then the Misc prior chosen per fold on the other folds
+    (:func:`nested_prior`); evaluate the result at prior 0."""
+    return nested_prior(real, nested_weights(real, probs, shape)[0])[0]
+
+
 def joint_weights(real, probs: dict, shape: dict):
     """(combined probabilities with each fold's own weights, {fold: (near, far)}, {(near, far): (named,
     within the budget, prior) on every fold}): the weights of :data:`WEIGHT_GRID` chosen per fold on

@@ -24,7 +24,7 @@ from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
-from delis.experiments.selection import nested_prior, nested_weights
+from delis.experiments.selection import default_chain
 from delis.experiments.training import run_lodo, run_shape_lodo
 
 
@@ -75,8 +75,7 @@ def main(argv=None) -> int:
                      {k: geometric_mean([per_seed[s][k] for s in seeds]) for k in per_seed[seeds[0]]}))
     lines, summaries = [], []
     for name, probs in variants:
-        both = nested_weights(real, probs, shape)[0]
-        s = headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds)
+        s = headline_summary(evaluate(real, default_chain(real, probs, shape), 0.0), n_folds)
         lines.append(summary_line(name, s))
         summaries.append(s)
     keep = ("objects", "named", "fa_camera_per_scan", "car_bev_ap_r40")

@@ -27,7 +27,7 @@ from delis.experiments import eval_real as er
 from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.recipe import EvalRecipe
 from delis.experiments.report import SUMMARY_HEAD, summary_line
-from delis.experiments.selection import nested_prior, nested_weights
+from delis.experiments.selection import default_chain
 from delis.experiments.training import run_lodo, run_shape_lodo
 
 KEEP = ("objects", "named", "fa_camera_per_scan", "fa_360_per_scan", "car_bev_ap_r40")
@@ -64,8 +64,7 @@ def main(argv=None) -> int:
         for s in seeds:
             probs = run_lodo(real, data.sim, data.thesis, sources, dataclasses.replace(tr, seed=s), fr, data.stage,
                              pred, "main", er.log)
-            both = nested_weights(real, probs, shape)[0]
-            got[s] = headline_summary(evaluate(real, nested_prior(real, both)[0], 0.0), n_folds)
+            got[s] = headline_summary(evaluate(real, default_chain(real, probs, shape), 0.0), n_folds)
             rows.append(summary_line(f"{label}, seed {s}" + (" (the default)" if s == tr.seed else ""), got[s]))
         summary["sets"][label] = {str(s): {k: got[s].get(k) for k in KEEP} for s in seeds}
     names = list(summary["sets"])
