@@ -27,22 +27,31 @@ def single(state: dict, p: np.ndarray, n: int, misc: int) -> int:
     return int(p.argmax())
 
 
-def track_mean(state: dict, p: np.ndarray, n: int, misc: int) -> int:
-    """The track's ``sqrt(n)``-weighted mean probability so far, without the view's own half."""
-    w = float(np.sqrt(max(n, 1)))
+def _mean_so_far(state: dict, p: np.ndarray, n: int) -> np.ndarray:
+    """Add this view to the track's :func:`~delis.track.tracker.view_weight`-weighted sum of
+    probabilities (``state``) and return the mean so far, this view counted."""
+    from ..track.tracker import view_weight
+
+    w = float(view_weight(n))
     state["w"] = state.get("w", 0.0) + w
     state["p"] = state.get("p", 0.0) + w * p
-    return int(state["p"].argmax())
+    return state["p"] / state["w"]
+
+
+def track_mean(state: dict, p: np.ndarray, n: int, misc: int) -> int:
+    """The track's ``sqrt(n)``-weighted mean probability so far, without the view's own half."""
+    return int(_mean_so_far(state, p, n).argmax())
 
 
 def _kept_name(state: dict, p: np.ndarray, misc: int, tau: float, k: int) -> int | None:
     """The class a track keeps once ``k`` of its views so far named Car, Pedestrian or Cyclist with
-    probability >= ``tau`` (the class with most such views), counting this view; None before."""
+    probability >= ``tau`` (the class with most such views; a sure view as
+    :func:`delis.track.tracker.sure_classes` finds it), counting this view; None before."""
+    from ..track.tracker import sure_classes
+
     count = state.setdefault("count", np.zeros(len(p)))
-    q = p.copy()
-    q[misc] = 0.0
-    c = int(q.argmax())
-    if q[c] >= tau:
+    c = int(sure_classes(p[None], misc, tau)[0])
+    if c >= 0:
         count[c] += 1
     return int(count.argmax()) if count.max() >= k else None
 
@@ -59,42 +68,29 @@ def sticky(tau: float, k: int) -> Rule:
 def half_and_half(state: dict, p: np.ndarray, n: int, misc: int) -> int:
     """:func:`delis.track.tracker.online_probs` (half the track's ``sqrt(n)``-weighted mean so far,
     half the view): ``delis track``'s online rule until 2026-12-24."""
-    from ..track.tracker import online_probs, view_weight
+    from ..track.tracker import online_probs
 
-    w = float(view_weight(n))
-    state["w"] = state.get("w", 0.0) + w
-    state["p"] = state.get("p", 0.0) + w * p
-    return int(online_probs(state["p"] / state["w"], p).argmax())
-
-
-def sticky_else_half(tau: float, k: int) -> Rule:
-    """:func:`sticky`, but before a name is kept :func:`half_and_half` instead of the view alone."""
-    from ..track.tracker import online_probs, view_weight
-
-    def rule(state, p, n, misc):
-        w = float(view_weight(n))
-        state["w"] = state.get("w", 0.0) + w
-        state["p"] = state.get("p", 0.0) + w * p
-        c = _kept_name(state, p, misc, tau, k)
-        return int(online_probs(state["p"] / state["w"], p).argmax()) if c is None else c
-    return rule
+    return int(online_probs(_mean_so_far(state, p, n), p).argmax())
 
 
 def sticky_while_plausible(tau: float, k: int, floor: float) -> Rule:
-    """:func:`sticky_else_half`, but a kept name holds only while the view itself gives that class a
-    probability of at least ``floor``; a view that rules the class out (a car's track that has passed
-    on to a pole, say) is named by :func:`half_and_half`, and the name comes back with the next
-    plausible view. With ``delis track``'s settings (:class:`~delis.track.tracker.TrackConfig`'s
-    ``keep_prob`` and ``keep_floor``, one view) it is the shipped rule."""
-    from ..track.tracker import online_probs, view_weight
-
+    """:func:`sticky`, but before a name is kept :func:`half_and_half` instead of the view alone, and
+    a kept name holds only while the view itself gives that class a probability of at least
+    ``floor``; a view that rules the class out (a car's track that has passed on to a pole, say) is
+    named by :func:`half_and_half`, and the name comes back with the next plausible view. With
+    ``delis track``'s settings (:class:`~delis.track.tracker.TrackConfig`'s ``keep_prob`` and
+    ``keep_floor``, one view) it is the shipped rule."""
     def rule(state, p, n, misc):
-        w = float(view_weight(n))
-        state["w"] = state.get("w", 0.0) + w
-        state["p"] = state.get("p", 0.0) + w * p
+        half = half_and_half(state, p, n, misc)   # every view joins the track's mean
         c = _kept_name(state, p, misc, tau, k)
-        return int(online_probs(state["p"] / state["w"], p).argmax()) if c is None or p[c] < floor else c
+        return half if c is None or p[c] < floor else c
     return rule
+
+
+def sticky_else_half(tau: float, k: int) -> Rule:
+    """:func:`sticky`, but before a name is kept :func:`half_and_half` instead of the view alone (a
+    kept name holds for every view: :func:`sticky_while_plausible` with no floor)."""
+    return sticky_while_plausible(tau, k, 0.0)
 
 
 def vote(tau: float, misc_tau: float) -> Rule:
