@@ -56,6 +56,7 @@ class SequenceTracker:
         self.cfg = cfg
         self.tracker: Tracker | None = None
         self.class_names: list[str] | None = None
+        self.is_named: np.ndarray | None = None   # (C,) bool: the class is one of NAMED
         self.rows: list[tuple] = []   # (frame number, track id, box (7,), class id, score, confirmed)
 
     def add(self, segs, pose: np.ndarray | None = None, frame_number: int | None = None):
@@ -64,6 +65,7 @@ class SequenceTracker:
             raise ValueError("tracking needs classified segments (class_scores)")
         if self.tracker is None:
             self.class_names = [str(c) for c in segs.class_names]
+            self.is_named = np.array([c in NAMED for c in self.class_names], bool)
             misc = self.class_names.index("Misc") if "Misc" in self.class_names else None
             self.tracker = Tracker(len(self.class_names), self.cfg, misc)
         boxes = np.asarray(segs.boxes, np.float64).reshape(-1, 7)
@@ -71,14 +73,14 @@ class SequenceTracker:
         # a box's size is of the class the scan named it (Car, Pedestrian, Cyclist); a Misc cluster's
         # fitted box is no car's size
         own = np.asarray(segs.class_ids, np.int64)
-        sized = np.array([self.class_names[c] in NAMED for c in own], bool)
+        sized = self.is_named[own]
         res = self.tracker.step(centres, segs.n_points, segs.class_scores, boxes[:, 3:6],
                                 np.hypot(boxes[:, 0], boxes[:, 1]), np.where(sized, own, -1))
         out = rename(segs, res["class_ids"], res["scores"])
         out.track_ids = res["track_ids"].astype(np.int64)
         out.pose = None if pose is None else np.asarray(pose, np.float64)
         b = np.asarray(out.boxes, np.float64)
-        named = np.array([self.class_names[c] in NAMED for c in out.class_ids], bool)
+        named = self.is_named[np.asarray(out.class_ids, np.int64)]
         # size from the track's densest view named its class
         big = named & (res["best_size"][:, 0] > 0)
         b[big, 3:6] = res["best_size"][big]
