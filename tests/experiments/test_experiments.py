@@ -663,3 +663,59 @@ def test_online_rule_is_chosen_on_the_other_sequences_within_their_false_alarms(
              ("b", SHIPPED): fn(5, 1, 1), ("b", "keep"): fn(9, 1, 1), ("b", "vote"): fn(4, 0, 1)}
     # for a: on b, keep names most within b's budget; for b: on a, keep is over a's budget, vote names more than shipped
     assert nested_choice(table, ["a", "b"], [SHIPPED, "keep", "vote"]) == {"a": "keep", "b": "vote"}
+
+
+def _side_of_a_car(range_m: float) -> np.ndarray:
+    """A car's flank 4 m long and 1.4 m tall at ``range_m`` ahead, sampled on the HDL-64E's grid."""
+    y = []
+    for a in np.arange(-np.degrees(2.0 / range_m), np.degrees(2.0 / range_m), 0.18):
+        for e in np.arange(-8.0, 0.0, 0.4):
+            yy = range_m * np.tan(np.radians(a))
+            z = range_m * np.tan(np.radians(e))
+            if -1.73 <= z <= -0.33:
+                y.append((range_m, yy, z))
+    return np.asarray(y, np.float32)
+
+
+def test_range_copies_keep_the_shape_and_lose_points_as_a_farther_sensor_would():
+    from delis.experiments.range_copies import MIN_COPY_POINTS, CountCurve, far_copy
+
+    near = _side_of_a_car(10.0)
+    ctx = np.array([1.0, 0.25, 0.1, 0.0, 0.0, 10.0, np.log1p(len(near))])
+    q, c = far_copy(near, ctx, 2.0, np.random.default_rng(0))
+    # moved out along its ray, the same size, about a quarter of the points (half the rings, half the columns)
+    assert np.hypot(*q[:, :2].mean(0)) == pytest.approx(20.0, abs=0.1) and c[5] == pytest.approx(20.0, abs=0.1)
+    assert np.ptp(q[:, 1]) == pytest.approx(np.ptp(near[:, 1]), abs=0.1)
+    assert np.ptp(q[:, 2]) == pytest.approx(np.ptp(near[:, 2]), abs=0.15)
+    assert 0.18 < len(q) / len(near) < 0.32
+    near_rings = len(np.unique(np.round(np.degrees(np.arctan2(near[:, 2], near[:, 0])) / 0.4)))
+    assert abs(c[3] - near_rings / 2) <= 1.5 and c[4] == pytest.approx(np.degrees(4.0 / 20.0), abs=0.4)
+    assert c[1] == ctx[1] and c[2] == ctx[2] and c[6] == pytest.approx(np.log1p(len(q)))
+    # thinned to what real objects keep there; too few left: no copy
+    q2, c2 = far_copy(near, ctx, 2.0, np.random.default_rng(0), keep=0.1)
+    assert len(q2) == round(0.1 * len(near)) and c2[6] == pytest.approx(np.log1p(len(q2)))
+    assert far_copy(near[:40], ctx, 2.0, np.random.default_rng(0), keep=MIN_COPY_POINTS / 80) is None
+    # the count curve recovers the law it is fitted on, and its ratio does not depend on the class
+    r = np.linspace(5, 40, 50)
+    cls = np.arange(50) % 3
+    n = np.exp(np.array([9.0, 7.0, 8.0])[cls] - 0.5 * np.log(r) - 0.3 * np.log(r) ** 2)
+    curve = CountCurve.fit(cls, r, n, 4)
+    assert curve.b1 == pytest.approx(-0.5, abs=1e-6) and curve.b2 == pytest.approx(-0.3, abs=1e-6)
+    assert curve.a[3] == 0 and curve.ratio(np.array(10.0), np.array(20.0)) == pytest.approx(
+        np.exp(-0.5 * np.log(2) - 0.3 * (np.log(20) ** 2 - np.log(10) ** 2)))
+
+
+def test_range_copies_come_only_from_the_training_folds_objects(prepared):
+    from delis.experiments import _lib as L
+    from delis.experiments.range_copies import copy_rows
+
+    X, y, st = copy_rows(prepared, set(), True, 1)
+    assert len(y) > 0 and X.shape == (len(y), len(L.SHAPE_FEATURES)) and set(y) <= {0, 1, 2}
+    assert (st[:, 1] <= 40.5).all() and (st[:, 2] >= 10).all()
+    # a held-out fold lends nothing: the copies are those of the other folds alone
+    held = {prepared[0].fold}
+    X1, y1, _ = copy_rows(prepared, held, True, 1)
+    X2, y2, _ = copy_rows([d for d in prepared if d.fold not in held], set(), True, 1)
+    assert np.array_equal(y1, y2) and np.array_equal(X1, X2, equal_nan=True) and len(y1) < len(y)
+    X, y, st = copy_rows(prepared, {d.fold for d in prepared}, False, 1)
+    assert len(y) == 0 and X.shape == (0, len(L.SHAPE_FEATURES))
