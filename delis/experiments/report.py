@@ -102,6 +102,31 @@ def summary_line(name: str, s: dict) -> str:
             + f" | {f(s['fa_camera_per_scan'])} | {f(s['fa_360_per_scan'])} | {'-' if ap is None else f'{ap:.1f}'} |")
 
 
+#: The Misc priors of a trade table (:func:`trade_rows`): what a variant names at each fixed prior.
+TRADE_PRIORS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def trade_rows(real, probs: dict) -> list[dict]:
+    """:func:`delis.experiments.metrics.summary_row` of ``probs`` at each of :data:`TRADE_PRIORS`."""
+    from .metrics import evaluate, summary_row
+
+    return [summary_row(evaluate(real, probs, b, ap=False)) for b in TRADE_PRIORS]
+
+
+def trade_head(what: str) -> list[str]:
+    """The two head lines of a trade table whose first column names ``what``."""
+    return ["| " + what + " | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |",
+            "|---|" + "---:|" * len(TRADE_PRIORS)]
+
+
+def trade_row(title: str, rows: list[dict], all_round: bool = False) -> str:
+    """One row of a trade table: found and named and the false alarms per scan in the camera's view
+    (and, with ``all_round``, all round) at each prior of :func:`trade_rows`."""
+    cell = lambda r: f"{r['named']}, {r['fa_camera_per_scan']:.2f}" + (  # noqa: E731
+        f" / {r['fa_360_per_scan']:.2f}" if all_round else "")
+    return f"| {title} | " + " | ".join(cell(r) for r in rows) + " |"
+
+
 def command_line(script: str, argv: list[str] | None) -> str:
     """``python <script> <args>`` as it was run (``argv``: sys.argv[1:] when None), shell-quoted."""
     args = sys.argv[1:] if argv is None else list(argv)

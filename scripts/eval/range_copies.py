@@ -16,21 +16,14 @@ import numpy as np
 
 from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
-from delis.experiments.metrics import evaluate, headline_summary, summary_row
+from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.range_copies import (COPY_WEIGHT, FACTORS, MAX_RANGE, MIN_COPY_POINTS, MIN_SOURCE_POINTS,
                                             VARIANTS, run_range_copy_lodo)
-from delis.experiments.report import SUMMARY_HEAD, summary_line
+from delis.experiments.report import SUMMARY_HEAD, summary_line, trade_head, trade_row, trade_rows
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
 
-#: the Misc priors of the trade table
-TRADE_PRIORS = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: the range bands of the point-count table
 BANDS = ((20, 25), (25, 30), (30, 35), (35, 40))
-
-
-def trade_row(title: str, rows: list[dict]) -> str:
-    """One row of a trade table: found and named and the false alarms per scan (camera / all round) at each prior."""
-    return f"| {title} | " + " | ".join(f"{r['named']}, {r['fa_camera_per_scan']:.2f} / {r['fa_360_per_scan']:.2f}"
-                                        for r in rows) + " |"
 
 
 def counts_table(real, stats: dict) -> list[str]:
@@ -77,7 +70,7 @@ def main(argv=None) -> int:
     finals, trades, far = {}, {}, {}
     for name, shape in [(None, teacher), *variants.items()]:
         both, finals[name] = chain(shape)
-        trades[name] = [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]
+        trades[name] = trade_rows(real, both)
         far[name] = class_band(evaluate(real, finals[name], 0.0, ap=False))
     title = {None: "labelled only (the default)"} | {k: f"+ range copies, {k}" for k in variants}
     lines = [summary_line(title[k], summary(f)) for k, f in finals.items()]
@@ -101,8 +94,7 @@ def main(argv=None) -> int:
         *(f"- {title.get(k, 'variant chosen per fold')}: {s}" for k, s in far.items()), "",
         "At fixed Misc priors (the weights still chosen per fold): found and named, false alarms per scan in the "
         "camera's view / all round. A gain that is only a lower prior shows here as the same curve.", "",
-        "| trees | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |", "|---|" + "---:|" * len(TRADE_PRIORS),
-        *(trade_row(title[k], rows) for k, rows in trades.items()), "",
+        *trade_head("trees"), *(trade_row(title[k], rows, True) for k, rows in trades.items()), "",
         "Median points (and how many) of the real object segments and of the copies (every fold's, so each object's "
         "copies appear once a training fold), by class and range band:", "",
         *counts_table(real, {f"copies, {k}": s for k, s in stats.items()})])

@@ -17,24 +17,13 @@ import sys
 from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
 from delis.experiments.data import real_scans
-from delis.experiments.metrics import evaluate, headline_summary, summary_row
+from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.prepare import load_prepared
-from delis.experiments.report import SUMMARY_HEAD, summary_line
+from delis.experiments.report import SUMMARY_HEAD, summary_line, trade_head, trade_row, trade_rows
 from delis.experiments.selection import nested_choice, nested_prior, nested_weights
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
-
-
-#: the Misc priors of the trade table
-TRADE_PRIORS = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-def trade_row(title: str, rows: list[dict], all_round: bool = False) -> str:
-    """One row of a trade table: found and named and the false alarms per scan at each prior."""
-    cell = lambda r: f"{r['named']}, {r['fa_camera_per_scan']:.2f}" + (  # noqa: E731
-        f" / {r['fa_360_per_scan']:.2f}" if all_round else "")
-    return f"| {title} | " + " | ".join(cell(r) for r in rows) + " |"
 
 
 def name(choice) -> str:
@@ -56,9 +45,6 @@ def main(argv=None) -> int:
         both = nested_weights(real, pn, shape)[0]
         return both, nested_prior(real, both)[0]
 
-    def trade_of(both):
-        return [summary_row(evaluate(real, both, b, ap=False)) for b in TRADE_PRIORS]
-
     summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
     finals = {}
     default_both, finals[None] = chain(probs, teacher)
@@ -66,7 +52,7 @@ def main(argv=None) -> int:
     for choice, shape in students.items():
         finals[choice] = chain(probs, shape)[1]
         lines.append(summary_line(f"+ pseudo-labels at {variant_name(choice)}", summary(finals[choice])))
-    default_trade = trade_of(default_both)
+    default_trade = trade_rows(real, default_both)
     chosen_probs, chosen, overall = nested_choice(real, finals)
     lines.append(summary_line("variant chosen per fold on the other folds", summary(chosen_probs)))
     # the pseudo-labels of tracks: every consecutive scan of the sequences, prepared as eval_real's
@@ -76,7 +62,7 @@ def main(argv=None) -> int:
     by_tracks = run_track_selftrain_lodo(real, seqs, fr, tr.seed, data.stage, pred, thesis, er.log)
     both, final = chain(probs, by_tracks)
     track_line = summary_line("+ the unlabelled views of consistently named tracks", summary(final))
-    track_trade = trade_of(both)
+    track_trade = trade_rows(real, both)
     pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
@@ -85,7 +71,7 @@ def main(argv=None) -> int:
         pn_lines = [summary_line("labelled only, both (the default)", summary(finals[None])),
                     summary_line("PointNet self-trained, trees labelled only", summary(only_pn)),
                     summary_line("both self-trained", summary(final))]
-        trade = [("labelled only, both (the default)", default_trade), ("both self-trained", trade_of(both))]
+        trade = [("labelled only, both (the default)", default_trade), ("both self-trained", trade_rows(real, both))]
     body = "\n".join([
         "Held out, leave one place out, every labelled real scan of scripts/eval/eval_real.py, with its PointNet, "
         "its rules for the PointNet's weight and the Misc prior (each chosen per fold on the other folds), and "
@@ -108,7 +94,7 @@ def main(argv=None) -> int:
         f"{PSEUDO_WEIGHT} (the sequences of the held-out fold are never among them).", "",
         SUMMARY_HEAD.format(what="trees"), lines[0], track_line, "",
         "At fixed Misc priors (found and named, false alarms per scan in the camera's view / all round):", "",
-        "| trees | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |", "|---|" + "---:|" * len(TRADE_PRIORS),
+        *trade_head("trees"),
         trade_row("labelled only (the default)", default_trade, True),
         trade_row("+ the views of tracks", track_trade, True)]
         + (["", f"### The PointNet self-trained ({variant_name(POINTNET_VARIANT)}, fixed before this table was seen)",
@@ -117,8 +103,7 @@ def main(argv=None) -> int:
             "one; the default chain after it.", "", SUMMARY_HEAD.format(what="models"), *pn_lines, "",
             "The same at fixed Misc priors (the weights still chosen per fold): found and named, false alarms per "
             "scan in the camera's view. A gain that is only a lower prior shows here as the same curve.", "",
-            "| models | " + " | ".join(f"prior {b:g}" for b in TRADE_PRIORS) + " |",
-            "|---|" + "---:|" * len(TRADE_PRIORS),
+            *trade_head("models"),
             *(trade_row(t, rows) for t, rows in trade)]
            if pn_lines else []))
     er.report_variant(a, data, "self_training", "Self-training on the unlabelled segments, held out", body,
