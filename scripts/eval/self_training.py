@@ -2,6 +2,7 @@
 
     python scripts/eval/self_training.py          # docs/results/self_training.md (~30 min, less with eval_real's cache)
     python scripts/eval/self_training.py --no-pointnet   # the trees only (~10 min)
+    python scripts/eval/self_training.py --seeds 1,2,3,4,5   # and the trees' rows with five PointNet seeds
 
 The same folds, PointNet, weights and Misc prior rules as scripts/eval/eval_real.py (and its
 cache). First table: only the trees change. Each row is the default's chain (PointNet weights
@@ -14,13 +15,15 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from delis.experiments import _lib as L
 from delis.experiments import eval_real as er
 from delis.experiments.data import real_scans
-from delis.experiments.metrics import evaluate, headline_summary
+from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.prepare import load_prepared
 from delis.experiments.report import SUMMARY_HEAD, summary_line, trade_head, trade_row, trade_rows
-from delis.experiments.selection import nested_choice, nested_prior, nested_weights
+from delis.experiments.selection import default_chain, nested_choice, nested_prior, nested_weights
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
@@ -30,10 +33,42 @@ def name(choice) -> str:
     return "none" if choice is None else variant_name(choice)
 
 
+def seed_table(real, data, sources, tr, fr, teacher, students, seeds: str) -> list[str]:
+    """Lines of a table: with the PointNets of each training seed (eval_real's run, seed changed),
+    found and named and false alarms per scan (camera / all round) of the default chain with the
+    labelled trees ``teacher``, with each variant's trees, and with the variant chosen per fold."""
+    import dataclasses
+
+    from delis.experiments.training import run_lodo
+
+    variants = [None, *students]
+    head = ["labelled only", *(variant_name(v) for v in students), "chosen per fold"]
+    cell = lambda r: f"{r['named']}, {r['fa_camera_per_scan']:.2f} / {r['fa_360_per_scan']:.2f}"  # noqa: E731
+    rows, gains = [], []
+    for s in (int(x) for x in seeds.split(",")):
+        pn = run_lodo(real, data.sim, data.thesis, sources, dataclasses.replace(tr, seed=s), fr, data.stage,
+                      data.cache / "pred", "main", er.log)
+        finals = {v: default_chain(real, pn, held) for v, held in
+                  zip(variants, [teacher, *students.values()])}
+        got = [summary_row(evaluate(real, finals[v], 0.0, ap=False)) for v in variants]
+        got.append(summary_row(evaluate(real, nested_choice(real, finals)[0], 0.0, ap=False)))
+        gains.append([g["named"] - got[0]["named"] for g in got[1:]])
+        rows.append(f"| {s} | " + " | ".join(cell(g) for g in got) + " |")
+    mean = np.mean(gains, 0)
+    return ["With the PointNets of each training seed (the trees do not depend on it); found and named, false "
+            "alarms per scan in the camera's view / all round:", "",
+            "| seed | " + " | ".join(head) + " |", "|---|" + "---:|" * len(head), *rows,
+            "| mean named, against labelled only | | " + " | ".join(f"{g:+.1f}" for g in mean) + " |", ""]
+
+
 def main(argv=None) -> int:
-    v = er.open_variant(__doc__, argv, lambda ap: ap.add_argument(
-        "--no-pointnet", dest="pointnet", action="store_false",
-        help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)"))
+    def options(ap):
+        ap.add_argument("--no-pointnet", dest="pointnet", action="store_false",
+                        help="the trees only (the PointNet's self-training trains a PointNet a fold, ~15 min)")
+        ap.add_argument("--seeds", default="", help="also the trees' rows with the PointNets of these training seeds "
+                                                    "(comma list; ~15 min a seed not in eval_real's cache)")
+
+    v = er.open_variant(__doc__, argv, options)
     a, recipe, data, held = v.options, v.recipe, v.data, v.held
     sources, thesis, probs, teacher = held.sources, held.thesis, held.pointnet, held.trees
     real, fr, tr, pred = data.real, recipe.folds, recipe.train, data.cache / "pred"
@@ -55,6 +90,7 @@ def main(argv=None) -> int:
     default_trade = trade_rows(real, default_both)
     chosen_probs, chosen, overall = nested_choice(real, finals)
     lines.append(summary_line("variant chosen per fold on the other folds", summary(chosen_probs)))
+    seed_lines = seed_table(real, data, sources, tr, fr, teacher, students, a.seeds) if a.seeds else []
     # the pseudo-labels of tracks: every consecutive scan of the sequences, prepared as eval_real's
     refs = [r for r in real_scans(a.data, 1, fr.by, er.log) if r.source in ("raw", "tracking")]
     seqs = sequence_scans(load_prepared(refs, data.cache / "real", L.PipelineConfig(), fr.min_points, "sequences",
@@ -82,6 +118,7 @@ def main(argv=None) -> int:
         SUMMARY_HEAD.format(what="trees"), *lines, "",
         "variant per fold: " + ", ".join(f"{f} {name(c)}" for f, c in chosen.items())
         + f"; on every fold: {name(overall)} (grid: none, " + ", ".join(map(variant_name, VARIANTS)) + ")", "",
+        *seed_lines,
         f"The variants but the last were fixed before any figure was seen; the last ({variant_name(VARIANTS[-1])}: "
         "no Misc pseudo-labels) was added after them, when nine in ten of their pseudo-labels were Misc and fewer "
         "pedestrians and cyclists were named, so its own row is not a clean held-out figure: the per-fold "
