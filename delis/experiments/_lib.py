@@ -21,7 +21,7 @@ _WHERE = {
     "crop_mask": "delis.crop", "segment_unfiltered": "delis.segment", "filter_clusters": "delis.segment",
     "SegmentConfig": "delis.segment", "N_CONTEXT": "delis.context", "CONTEXT_NAMES": "delis.context",
     "cluster_ground": "delis.boxes", "lshape_headings": "delis.boxes", "BoxConfig": "delis.boxes",
-    "fit_named_boxes": "delis.boxes",
+    "fit_named_boxes": "delis.boxes", "load_priors": "delis.boxes",
     # inference: the networks, the shape trees, the classifier
     "inputs_from_raw": "delis.classify.inputs", "make_inputs": "delis.classify.inputs",
     "PointNetConfig": "delis.classify.pointnet", "count_parameters": "delis.classify.pointnet",

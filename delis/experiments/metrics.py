@@ -3,8 +3,10 @@
 Objects of at least the minimum points within :data:`MAX_RANGE`, per class and range band:
 found (the best cluster's point IoU >= 0.5), found and named (and called its class); false
 alarms: background clusters in the labelled region within 40 m called Car, Pedestrian or Cyclist,
-per scan ("camera": where boxes are the labels; "360": SemanticKITTI); Car BEV AP (moderate, R40
-and R11) on the object frames, the clusters named Car boxed by ``delis.train.completion.complete_boxes``.
+per scan ("camera": where boxes are the labels; "360": SemanticKITTI); KITTI AP (moderate, R40
+and R11; BEV and 3D, per class) on the object frames, the named clusters boxed as ``delis run``
+boxes them, with box priors fitted on the other folds (:mod:`.fold_boxes`), and scored by their
+class probability after the Misc prior.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections import defaultdict
 import numpy as np
 
 from . import _lib as L
+from .fold_boxes import fold_priors, named_boxes
 
 NAMED = ("Car", "Pedestrian", "Cyclist")
 BANDS = ((0.0, 20.0, "0-20m"), (20.0, 40.0, "20-40m"))
@@ -27,6 +30,24 @@ def named_of(probs: np.ndarray, misc_bias: float) -> np.ndarray:
     lg = np.log(np.maximum(probs, 1e-12))
     lg[:, L.CLASSES.index("Misc")] += misc_bias
     return lg.argmax(1) if len(lg) else np.zeros(0, np.int64)
+
+
+#: {(the scans' keys and folds, a scan's key): {class: (K, 7) every cluster's box as that class}}
+_BOXES: dict[tuple, dict[str, np.ndarray]] = {}
+
+
+def _class_boxes(real, d) -> dict[str, np.ndarray]:
+    """{class of :data:`NAMED`: (K, 7)} the box ``delis run`` would give each cluster of ``d``
+    named that class, with the box priors of ``d``'s fold fitted on the other folds of ``real``
+    (:func:`.fold_boxes.fold_priors`); made once per set of scans."""
+    run = tuple(sorted((x.key, x.fold) for x in real))
+    key = (hash(run), d.key)
+    if key not in _BOXES:
+        if (hash(run), None) not in _BOXES:
+            _BOXES[(hash(run), None)] = fold_priors(real)
+        priors = _BOXES[(hash(run), None)][d.fold]
+        _BOXES[key] = {c: named_boxes(d, [c] * len(d.boxes), priors) for c in NAMED}
+    return _BOXES[key]
 
 
 def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict:
@@ -64,10 +85,14 @@ def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict
                 fa[(group, CLASSES[pred[c]])] += 1
         if ap and d.source in OBJECT_SOURCES:
             scan = d.scan()
-            names = [CLASSES[i] for i in pred]
-            car = np.flatnonzero(np.array([n == "Car" for n in names], bool))
-            boxes = L.complete_boxes(d.boxes[car], ["Car"] * len(car)) if len(car) else np.zeros((0, 7))
-            det = L.velo_boxes_to_objects(boxes, scan.calib, ["Car"] * len(car), p[car, 0]) if len(car) else []
+            sel = np.flatnonzero(np.isin(pred, [CLASSES.index(c) for c in NAMED]))
+            names = [CLASSES[i] for i in pred[sel]]
+            det = []
+            if len(sel):
+                per_class = _class_boxes(real, d)
+                boxes = np.stack([per_class[n][i] for n, i in zip(names, sel)])
+                score = L.with_misc_prior(p, CLASSES, misc_bias)[sel, pred[sel]]
+                det = L.velo_boxes_to_objects(boxes, scan.calib, names, score)
             det = [o for o in det if o.bbox[2] > o.bbox[0] and o.bbox[3] > o.bbox[1]]
             gts.append(L.FrameBoxes.from_objects(scan.objects))
             dets.append(L.FrameBoxes.from_objects(det))
@@ -75,9 +100,12 @@ def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict
            "false_alarms": {f"{g}/{c}": n for (g, c), n in fa.items()}}
     if ap and gts:
         res = L.evaluate_kitti(gts, dets, iou_sets=("standard",))
-        car = res["standard"]["ap"].get("Car", {}).get("bev", {})
-        rep["car_bev_ap"] = {"R40": car.get("R40", {}).get("moderate"), "R11": car.get("R11", {}).get("moderate"),
-                             "n_gt_moderate": res["n_gt"].get("Car", {}).get("moderate"), "frames": len(gts)}
+        table = res["standard"]["ap"]
+        rep["kitti_ap"] = {c: {kind: {r: table.get(c, {}).get(kind, {}).get(r, {}).get("moderate")
+                                      for r in ("R40", "R11")} for kind in ("bev", "3d")}
+                           | {"n_gt_moderate": res["n_gt"].get(c, {}).get("moderate")} for c in NAMED}
+        rep["car_bev_ap"] = rep["kitti_ap"]["Car"]["bev"] | {"n_gt_moderate": rep["kitti_ap"]["Car"]["n_gt_moderate"],
+                                                            "frames": len(gts)}
     return rep
 
 
@@ -104,4 +132,5 @@ def headline_summary(rep: dict, folds: int) -> dict:
     out["by_band"] = {b: [sum(o["named"] for o in objs if o["band"] == b), sum(o["band"] == b for o in objs)]
                       for _, _, b in BANDS}
     out["car_bev_ap_r11"] = (rep.get("car_bev_ap") or {}).get("R11")
+    out["kitti_ap"] = rep.get("kitti_ap")
     return out

@@ -81,11 +81,14 @@ def tables(rep: dict, prior: str | None = None) -> str:
             continue
         per = [rep["false_alarms"].get(f"{g}/{c}", 0) for c in NAMED]
         lines.append(f"| {name} | {n} | {sum(per) / n:.2f} | " + " | ".join(str(v) for v in per) + " |")
-    ap = rep.get("car_bev_ap")
-    if ap:
+    ap, kap = rep.get("car_bev_ap"), rep.get("kitti_ap")
+    if ap and kap:
         f = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
-        lines += ["", f"Car BEV AP (moderate, IoU 0.7; {ap['frames']} object frames, {ap['n_gt_moderate']} moderate "
-                      f"cars): R40 {f(ap['R40'])}, R11 {f(ap['R11'])}"]
+        lines += ["", f"KITTI AP, moderate (IoU Car 0.7, Pedestrian and Cyclist 0.5; {ap['frames']} object frames), of "
+                      "the boxes `delis run` gives the named clusters, with box priors fitted on the other folds:", "",
+                  "| class | moderate objects | BEV R40 | BEV R11 | 3D R40 | 3D R11 |", "|---|---:|---:|---:|---:|---:|"]
+        lines += [f"| {c} | {a['n_gt_moderate'] or 0} | {f(a['bev']['R40'])} | {f(a['bev']['R11'])} | {f(a['3d']['R40'])} "
+                  f"| {f(a['3d']['R11'])} |" for c, a in kap.items()]
     return "\n".join(lines)
 
 
@@ -215,8 +218,12 @@ def headline_table(folder: str | Path | None = None) -> str:
     spread = seed_spread(s, folder)
     if spread:
         rows.append(spread[0])
-    rows.append(f"| Car BEV AP, moderate, R40 / R11 (boxes completed to the class's size) | "
-                f"{f1(s.get('car_bev_ap_r40'))} / {f1(s.get('car_bev_ap_r11'))} | the object frames | {link} |")
+    kap = s.get("kitti_ap")
+    if kap:
+        car, ped = kap["Car"], kap["Pedestrian"]
+        rows.append(f"| KITTI AP, moderate, R11: Car BEV / 3D, Pedestrian BEV (`delis run`'s boxes) | "
+                    f"{f1(car['bev']['R11'])} / {f1(car['3d']['R11'])}, {f1(ped['bev']['R11'])} | the object frames: "
+                    f"{car['n_gt_moderate']} moderate cars, {ped['n_gt_moderate']} pedestrians | {link} |")
     lk = s.get("locked")
     if lk:
         def once(r):

@@ -187,6 +187,29 @@ def test_figures_from_out_of_fold_predictions(prepared):
     assert none["named"] == 0 and none["found"] == s["found"] and none["fa_camera_per_scan"] == 0
 
 
+def test_the_ap_boxes_are_delis_runs_with_priors_from_the_other_folds(prepared):
+    from delis.experiments import _lib as L
+    from delis.experiments.fold_boxes import fold_priors, named_boxes, prior_records
+    from delis.experiments.metrics import evaluate
+
+    priors = fold_priors(prepared)
+    for d in prepared:   # each fold's priors are those of the other folds' labelled objects alone
+        other = [r for e in prepared if e.fold != d.fold for r in prior_records(e)]
+        assert priors[d.fold] == L.fit_priors(other)
+    d = prepared[0]
+    segs = L.segment_scan(d.scan(), L.PipelineConfig())
+    names = ["Car"] * len(segs)
+    segs.class_names, segs.class_ids = ("Car",), np.zeros(len(segs), np.int64)
+    from delis.pipeline import box_clusters
+
+    want = box_clusters(segs, L.BoxConfig(priors=priors[d.fold])).boxes
+    assert np.allclose(named_boxes(d, names, priors[d.fold]), want, atol=1e-4)
+    rep = evaluate(prepared, {e.key: _perfect(e) for e in prepared})
+    car = rep["kitti_ap"]["Car"]
+    assert car["n_gt_moderate"] > 0 and car["bev"]["R11"] > 0 and rep["car_bev_ap"]["R11"] == car["bev"]["R11"]
+    assert set(rep["kitti_ap"]) == {"Car", "Pedestrian", "Cyclist"}
+
+
 def test_out_of_fold_records_save_load_and_version(prepared, tmp_path):
     from delis.experiments.records import FORMAT_VERSION, OOFRecords, RecordError
 
@@ -250,12 +273,18 @@ def test_headline_goes_between_the_markers_or_fails(tmp_path):
     write_results("eval_real", "t", "b", "python scripts/eval/eval_real.py", "d",
                   {"objects": 10, "named": 8, "found": 9, "fa_camera_per_scan": 0.25, "fa_360_per_scan": None,
                    "car_bev_ap_r40": 71.25, "car_bev_ap_r11": None, "folds": 4, "scans": {"camera": 7},
+                   "kitti_ap": {"Car": {"bev": {"R40": 71.25, "R11": 55.0}, "3d": {"R40": 20.0, "R11": 30.04},
+                                        "n_gt_moderate": 12},
+                                "Pedestrian": {"bev": {"R40": None, "R11": None}, "3d": {"R40": None, "R11": None},
+                                               "n_gt_moderate": 0}},
                    "by_class": {"Car": [6, 6], "Pedestrian": [2, 3], "Cyclist": [0, 1]},
                    "by_band": {"0-20m": [5, 5], "20-40m": [3, 5]}}, folder=tmp_path)
     write_results("bench_run", "t", "b", "python scripts/bench/bench_run.py", "d",
                   {"median_ms": 150.0, "hz": 6.67}, folder=tmp_path)
     table = headline_table(tmp_path)
-    assert "80% (8/10)" in table and "0.25" in table and "71.2 / -" in table and "150 ms (6.7 Hz)" in table
+    assert "80% (8/10)" in table and "0.25" in table and "150 ms (6.7 Hz)" in table
+    ap_row = [r for r in table.splitlines() if "KITTI AP" in r]
+    assert len(ap_row) == 1 and "| 55.0 / 30.0, - |" in ap_row[0] and "12 moderate cars, 0 pedestrians" in ap_row[0]
     assert "100% / 67% / 0%" in table and "100% at 0-20m, 60% at 20-40m" in table and "7 scans, 4 folds" in table
     assert "locked" not in table  # a run without --report-locked
     locked = {"folds": ["drive_x"], "scans": 1,
