@@ -7,7 +7,8 @@
 - :mod:`.folds`     leave one place (drive) out, the learning curve's drawn drives;
 - :mod:`.training`  the fold models (PointNet and shape trees) and their out-of-fold predictions;
 - :mod:`.selection` nested choices: a fold's setting is chosen on the other folds only;
-- :mod:`.metrics`   found / named / false alarms / Car BEV AP from out-of-fold predictions;
+- :mod:`.metrics`   found / named / false alarms / KITTI AP from out-of-fold predictions;
+- :mod:`.fold_boxes` the boxes ``delis run`` gives, with box priors fitted on the other folds;
 - :mod:`.records`   the out-of-fold record (:class:`~.records.OOFRecords`, versioned, save and load);
 - :mod:`.report`    markdown tables, result files under ``docs/results/`` and the README headline;
 - :mod:`.recipe`    recipes: frozen dataclasses that name every setting of a run;
