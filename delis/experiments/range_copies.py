@@ -1,6 +1,6 @@
 """Range copies: near labelled objects seen again as a farther sensor would see them, for the trees.
 
-Held out, 92% of the objects at 20-40 m are found but 58% named; far cyclists are found 96% of
+Held out, 92% of the objects at 20-40 m are found but 59% named; far cyclists are found 96% of
 the time and named 22%. The trees learn far objects from the few the other folds hold (about 20
 cyclists beyond 25 m in all the data). :func:`far_copy` makes more from the near ones: a labelled
 object's points (its ground-truth crop) moved out along the ray of its centroid by a factor, and

@@ -1,6 +1,6 @@
 """What range copies of the near labelled objects add to the trees, held out (delis.experiments.range_copies).
 
-    python scripts/eval/range_copies.py       # docs/results/range_copies.md (~10 min with eval_real's cache)
+    python scripts/eval/range_copies.py       # docs/results/range_copies.md (~4 min with eval_real's cache)
 
 The same folds, PointNet, weights and Misc prior rules as scripts/eval/eval_real.py (and its
 cache); only the trees change. Each row is the default's chain (PointNet weights chosen per fold,

@@ -13,6 +13,7 @@ consecutive scan of the sequences. Third: the PointNet self-trained too, at one 
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -27,6 +28,7 @@ from delis.experiments.selection import default_chain, nested_choice, nested_pri
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
+from delis.experiments.training import run_lodo
 
 
 def name(choice) -> str:
@@ -37,10 +39,6 @@ def seed_table(real, data, sources, tr, fr, teacher, students, seeds: str) -> li
     """Lines of a table: with the PointNets of each training seed (eval_real's run, seed changed),
     found and named and false alarms per scan (camera / all round) of the default chain with the
     labelled trees ``teacher``, with each variant's trees, and with the variant chosen per fold."""
-    import dataclasses
-
-    from delis.experiments.training import run_lodo
-
     variants = [None, *students]
     head = ["labelled only", *(variant_name(v) for v in students), "chosen per fold"]
     cell = lambda r: f"{r['named']}, {r['fa_camera_per_scan']:.2f} / {r['fa_360_per_scan']:.2f}"  # noqa: E731
