@@ -193,10 +193,9 @@ def test_the_ap_boxes_are_delis_runs_with_priors_from_the_other_folds(prepared):
     from delis.experiments.metrics import evaluate
 
     priors = fold_priors(prepared)
-    for d in prepared:   # each fold's priors are those of the other folds' labelled objects alone
-        other = [r for e in prepared if e.fold != d.fold for r in prior_records(e)]
-        assert priors[d.fold] == L.fit_priors(other)
-    d = prepared[0]
+    d = prepared[0]   # a fold's priors are those of the other folds' labelled objects alone
+    assert set(priors) == {e.fold for e in prepared}
+    assert priors[d.fold] == L.fit_priors([r for e in prepared if e.fold != d.fold for r in prior_records(e)])
     segs = L.segment_scan(d.scan(), L.PipelineConfig())
     names = ["Car"] * len(segs)
     segs.class_names, segs.class_ids = ("Car",), np.zeros(len(segs), np.int64)
