@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _lib as L
+from .boxes import prior_records as with_headings
 from .prepare import split_points
 
 #: The sources whose labelled boxes train the box priors (as the bundled table's).
@@ -38,11 +39,7 @@ def prior_records(d) -> list[dict]:
             r |= {"raw_points": np.asarray(d.raw_points[k], np.float64), "zlim": (float(z.min()), float(z.max())),
                   "ground": float(ground[k])}
         out.append(r)
-    found = [r for r in out if "raw_points" in r]
-    if found:
-        for r, t in zip(found, L.lshape_headings(np.stack([r["raw_points"] for r in found]))):
-            r["theta"] = float(t)
-    return out
+    return with_headings(out)
 
 
 def fold_priors(real) -> dict[str, dict]:

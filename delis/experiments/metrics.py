@@ -32,22 +32,21 @@ def named_of(probs: np.ndarray, misc_bias: float) -> np.ndarray:
     return lg.argmax(1) if len(lg) else np.zeros(0, np.int64)
 
 
-#: {(the scans' keys and folds, a scan's key): {class: (K, 7) every cluster's box as that class}}
+#: {the scans' (key, fold) pairs: {fold: box priors}} and {(those pairs, a scan's key): {class:
+#: (K, 7) every cluster's box as that class}}, made once per set of scans
+_PRIORS: dict[tuple, dict[str, dict]] = {}
 _BOXES: dict[tuple, dict[str, np.ndarray]] = {}
 
 
-def _class_boxes(real, d) -> dict[str, np.ndarray]:
+def _class_boxes(run: tuple, real, d) -> dict[str, np.ndarray]:
     """{class of :data:`NAMED`: (K, 7)} the box ``delis run`` would give each cluster of ``d``
     named that class, with the box priors of ``d``'s fold fitted on the other folds of ``real``
-    (:func:`.fold_boxes.fold_priors`); made once per set of scans."""
-    run = tuple(sorted((x.key, x.fold) for x in real))
-    key = (hash(run), d.key)
-    if key not in _BOXES:
-        if (hash(run), None) not in _BOXES:
-            _BOXES[(hash(run), None)] = fold_priors(real)
-        priors = _BOXES[(hash(run), None)][d.fold]
-        _BOXES[key] = {c: named_boxes(d, [c] * len(d.boxes), priors) for c in NAMED}
-    return _BOXES[key]
+    (:func:`.fold_boxes.fold_priors`); ``run``: ``real``'s sorted (key, fold) pairs."""
+    if (run, d.key) not in _BOXES:
+        if run not in _PRIORS:
+            _PRIORS[run] = fold_priors(real)
+        _BOXES[(run, d.key)] = {c: named_boxes(d, [c] * len(d.boxes), _PRIORS[run][d.fold]) for c in NAMED}
+    return _BOXES[(run, d.key)]
 
 
 def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict:
@@ -57,6 +56,7 @@ def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict
     fa = defaultdict(int)           # (group, class) -> false alarms
     scans = defaultdict(int)        # group -> scans
     gts, dets = [], []
+    run = tuple(sorted((x.key, x.fold) for x in real)) if ap else ()
     for d in real:
         k = d.key
         if k not in probs:
@@ -89,7 +89,7 @@ def evaluate(real, probs: dict, misc_bias: float = 0.0, ap: bool = True) -> dict
             names = [CLASSES[i] for i in pred[sel]]
             det = []
             if len(sel):
-                per_class = _class_boxes(real, d)
+                per_class = _class_boxes(run, real, d)
                 boxes = np.stack([per_class[n][i] for n, i in zip(names, sel)])
                 score = L.with_misc_prior(p, CLASSES, misc_bias)[sel, pred[sel]]
                 det = L.velo_boxes_to_objects(boxes, scan.calib, names, score)
