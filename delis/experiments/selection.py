@@ -122,12 +122,19 @@ def nested_weights(real, probs: dict, shape: dict):
     return out, chosen, choose_weights(real, combos, set(folds)), per_cluster
 
 
+def default_chain_steps(real, probs: dict, shape: dict) -> tuple[dict, dict]:
+    """({scan: probabilities} after the first step, after both) of eval_real's default chain from
+    the PointNet's ``probs`` and the trees' ``shape``: the PointNet's weight chosen per fold on the
+    other folds (:func:`nested_weights`), then the Misc prior chosen per fold on the other folds
+    (:func:`nested_prior`). Evaluate the second at prior 0; the first at fixed priors is the
+    chain's trade."""
+    weighted = nested_weights(real, probs, shape)[0]
+    return weighted, nested_prior(real, weighted)[0]
+
+
 def default_chain(real, probs: dict, shape: dict) -> dict:
-    """{scan: probabilities} of eval_real's default chain from the PointNet's ``probs`` and the
-    trees' ``shape``: the PointNet's weight chosen per fold on the other folds
-    (:func:`nested_weights`), then the Misc prior chosen per fold on the other folds
-    (:func:`nested_prior`); evaluate the result at prior 0."""
-    return nested_prior(real, nested_weights(real, probs, shape)[0])[0]
+    """{scan: probabilities} of eval_real's default chain (:func:`default_chain_steps`' second)."""
+    return default_chain_steps(real, probs, shape)[1]
 
 
 def joint_weights(real, probs: dict, shape: dict):

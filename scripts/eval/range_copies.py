@@ -20,7 +20,7 @@ from delis.experiments.metrics import evaluate, headline_summary
 from delis.experiments.range_copies import (COPY_WEIGHT, FACTORS, MAX_RANGE, MIN_COPY_POINTS, MIN_SOURCE_POINTS,
                                             VARIANTS, run_range_copy_lodo)
 from delis.experiments.report import SUMMARY_HEAD, summary_line, trade_head, trade_row, trade_rows
-from delis.experiments.selection import nested_choice, nested_prior, nested_weights
+from delis.experiments.selection import default_chain_steps, nested_choice
 
 #: the range bands of the point-count table
 BANDS = ((20, 25), (25, 30), (30, 35), (35, 40))
@@ -62,14 +62,10 @@ def main(argv=None) -> int:
     variants, stats = run_range_copy_lodo(real, fr, tr.seed, data.stage, pred, held.thesis, er.log)
     n_folds = len({d.fold for d in real})
 
-    def chain(shape):
-        both = nested_weights(real, probs, shape)[0]
-        return both, nested_prior(real, both)[0]
-
     summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
     finals, trades, far = {}, {}, {}
     for name, shape in [(None, teacher), *variants.items()]:
-        both, finals[name] = chain(shape)
+        both, finals[name] = default_chain_steps(real, probs, shape)
         trades[name] = trade_rows(real, both)
         far[name] = class_band(evaluate(real, finals[name], 0.0, ap=False))
     title = {None: "labelled only (the default)"} | {k: f"+ range copies, {k}" for k in variants}

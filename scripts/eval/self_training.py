@@ -24,7 +24,7 @@ from delis.experiments.data import real_scans
 from delis.experiments.metrics import evaluate, headline_summary, summary_row
 from delis.experiments.prepare import load_prepared
 from delis.experiments.report import SUMMARY_HEAD, summary_line, trade_head, trade_row, trade_rows
-from delis.experiments.selection import default_chain, nested_choice, nested_prior, nested_weights
+from delis.experiments.selection import default_chain, default_chain_steps, nested_choice
 from delis.experiments.selftrain import (POINTNET_VARIANT, PSEUDO_WEIGHT, TRACK_AGREE, TRACK_MIN_VIEWS, VARIANTS,
                                          run_selftrain_lodo, run_selftrain_pointnet_lodo, run_track_selftrain_lodo,
                                          sequence_scans, variant_name)
@@ -73,17 +73,12 @@ def main(argv=None) -> int:
     students = run_selftrain_lodo(real, fr, tr.seed, data.stage, pred, thesis, er.log)
     n_folds = len({d.fold for d in real})
 
-    def chain(pn, shape):
-        """(weights chosen per fold, then the prior chosen per fold) of the default chain."""
-        both = nested_weights(real, pn, shape)[0]
-        return both, nested_prior(real, both)[0]
-
     summary = lambda final: headline_summary(evaluate(real, final, 0.0), n_folds)  # noqa: E731
     finals = {}
-    default_both, finals[None] = chain(probs, teacher)
+    default_both, finals[None] = default_chain_steps(real, probs, teacher)
     lines = [summary_line("labelled only (the default)", summary(finals[None]))]
     for choice, shape in students.items():
-        finals[choice] = chain(probs, shape)[1]
+        finals[choice] = default_chain(real, probs, shape)
         lines.append(summary_line(f"+ pseudo-labels at {variant_name(choice)}", summary(finals[choice])))
     default_trade = trade_rows(real, default_both)
     chosen_probs, chosen, overall = nested_choice(real, finals)
@@ -94,14 +89,14 @@ def main(argv=None) -> int:
     seqs = sequence_scans(load_prepared(refs, data.cache / "real", L.PipelineConfig(), fr.min_points, "sequences",
                                         er.log))
     by_tracks = run_track_selftrain_lodo(real, seqs, fr, tr.seed, data.stage, pred, thesis, er.log)
-    both, final = chain(probs, by_tracks)
+    both, final = default_chain_steps(real, probs, by_tracks)
     track_line = summary_line("+ the unlabelled views of consistently named tracks", summary(final))
     track_trade = trade_rows(real, both)
     pn_lines, trade = [], []
     if a.pointnet:
         self_pn = run_selftrain_pointnet_lodo(real, data.sim, data.thesis, sources, tr, fr, data.stage, pred, er.log)
-        only_pn = chain(self_pn, teacher)[1]
-        both, final = chain(self_pn, students[POINTNET_VARIANT])
+        only_pn = default_chain(real, self_pn, teacher)
+        both, final = default_chain_steps(real, self_pn, students[POINTNET_VARIANT])
         pn_lines = [summary_line("labelled only, both (the default)", summary(finals[None])),
                     summary_line("PointNet self-trained, trees labelled only", summary(only_pn)),
                     summary_line("both self-trained", summary(final))]
