@@ -61,7 +61,7 @@ def sure_classes(probs: np.ndarray, misc: int | None, keep_prob: float) -> np.nd
     q = np.array(probs, np.float64, copy=True).reshape(len(probs), -1)
     if misc is not None and q.shape[1] > 1:
         q[:, misc] = -1.0
-    c = q.argmax(1) if len(q) else np.zeros(0, np.int64)
+    c = q.argmax(1)
     return np.where(q[np.arange(len(q)), c] >= keep_prob, c, -1).astype(np.int64)
 
 
