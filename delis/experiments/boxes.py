@@ -22,6 +22,7 @@ import numpy as np
 
 from . import _lib as L
 from .data import RAW_DRIVE, cache_dir, data_root, drive_map, locked_drives
+from .fold_boxes import with_headings
 from .prepare import stage_key
 from .recipe import BoxEvalRecipe, ScoreRecipe
 from .records import OOFRecords
@@ -135,16 +136,6 @@ def cached_gather(path: str | None = None, root=None, **kw):
     return out
 
 
-def prior_records(objects):
-    """The records :func:`delis.train.box_priors.fit_priors` takes, with the L-shape heading of found clusters."""
-
-    found = [o for o in objects if "raw_points" in o]
-    theta = L.lshape_headings(np.stack([o["raw_points"] for o in found])) if found else []
-    for o, t in zip(found, theta):
-        o["theta"] = float(t)
-    return objects
-
-
 #: drives of the frames the bundled model was trained on (delis_pointnet.pt meta: object frames
 #: 000000, 000002, 000003, 000004, 000008, 000076; their drives per object/training/SOURCES.md)
 BUNDLED_TRAIN_DRIVES = {"2011_09_28_drive_0106_sync", "2011_09_26_drive_0086_sync", "2011_09_26_drive_0046_sync",
@@ -154,7 +145,7 @@ BUNDLED_TRAIN_DRIVES = {"2011_09_28_drive_0106_sync", "2011_09_26_drive_0086_syn
 def lodo_priors(objects):
     """{drive: priors fitted on every other drive}."""
 
-    recs = prior_records(objects)
+    recs = with_headings(objects)
     drives = sorted({o["drive"] for o in recs})
     return {d: L.fit_priors([r for r in recs if r["drive"] != d]) for d in drives}
 
@@ -379,7 +370,7 @@ def fit_table(command: str, root=None) -> dict:
     from .report import commit
 
     objects, frames = cached_gather(root=root, keep_segments=True)
-    recs = prior_records(objects)
+    recs = with_headings(objects)
     per_drive = collections.Counter(o["drive"] for o in recs)
     c = commit()
     base = data_root(root).parent.parent

@@ -12,13 +12,22 @@ from __future__ import annotations
 import numpy as np
 
 from . import _lib as L
-from .boxes import prior_records as with_headings
 from .prepare import split_points
 
 #: The sources whose labelled boxes train the box priors (as the bundled table's).
 PRIOR_SOURCES = ("object", "object_fov", "raw")
 #: The classes that have box priors; a Person_sitting counts as a Pedestrian (as the bundled table's).
 BOX_CLASSES = ("Car", "Pedestrian", "Cyclist")
+
+
+def with_headings(objects: list[dict]) -> list[dict]:
+    """``objects`` (records of :func:`delis.train.box_priors.fit_priors`), each found one (with
+    ``raw_points``) given ``theta``, the L-shape heading of its cluster's points; returned."""
+    found = [o for o in objects if "raw_points" in o]
+    theta = L.lshape_headings(np.stack([o["raw_points"] for o in found])) if found else []
+    for o, t in zip(found, theta):
+        o["theta"] = float(t)
+    return objects
 
 
 def prior_records(d) -> list[dict]:
